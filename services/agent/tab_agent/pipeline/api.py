@@ -1,0 +1,85 @@
+"""The seam between the job worker and the Think-Act-Build pipeline.
+
+The worker builds a `JobContext` for each job (event publishing, cancellation, HTTP clients of the tool
+services) and awaits `tab_agent.pipeline.run_grounding(request, ctx)`; the pipeline never touches Redis.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Protocol, TypeVar
+
+from pydantic import BaseModel
+
+T = TypeVar("T", bound=BaseModel)
+
+
+class ToolServiceClient(Protocol):
+    """A pooled, retrying HTTP client of one tool service (spread over its replicas)."""
+
+    name: str
+
+    async def call(self, path: str, body: BaseModel, response: type[T], *, idempotent: bool = True) -> T:
+        """POST `body` to `path` (e.g. '/v1/segment') and parse the answer; raises `ToolCallError`."""
+        ...
+
+
+class ToolClients(Protocol):
+    vision: ToolServiceClient
+    geometry: ToolServiceClient
+    vlm: ToolServiceClient
+
+
+class JobContext(Protocol):
+    """What a running job may do besides calling tools."""
+
+    job_id: str
+    data_root: Path
+    clients: ToolClients
+
+    async def emit(
+        self, type: str, *, stage: str | None = None, message: str | None = None, data: dict[str, Any] | None = None
+    ) -> None:
+        """Append an event to the job's stream (SSE)."""
+        ...
+
+    async def set_stage(self, stage: str, progress: float) -> None:
+        """Record the current stage and overall progress (0..1) in the job's state."""
+        ...
+
+    async def check_cancelled(self) -> None:
+        """Raise `JobCancelled` if the job was cancelled; call between model rounds."""
+        ...
+
+
+class ToolCallError(Exception):
+    """A tool service answered an error envelope or could not be reached after retries."""
+
+    def __init__(self, service: str, path: str, status: int | None, code: str, message: str) -> None:
+        super().__init__(f"{service}{path}: {status} {code}: {message}")
+        self.service = service
+        self.path = path
+        self.status = status
+        self.code = code
+        self.message = message
+
+    @property
+    def retryable(self) -> bool:
+        return self.status is None or self.status in (429, 502, 503, 504)
+
+
+class JobCancelled(Exception):
+    """The job was cancelled through the API while it ran."""
+
+
+class PipelineFailure(Exception):
+    """The method could not produce a box; `code` is the job's machine-readable failure reason."""
+
+    def __init__(self, code: str, message: str, details: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+        self.details = details
+
+
+__all__ = ["JobCancelled", "JobContext", "PipelineFailure", "ToolCallError", "ToolClients", "ToolServiceClient"]

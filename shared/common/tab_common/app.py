@@ -1,0 +1,109 @@
+"""Assemble a service's FastAPI app: error envelope, health, readiness, metrics, request/job id propagation.
+
+Each service's `main.create_app(settings)` calls `build_app` with its routers and readiness checks, so the
+four services expose the same operational surface.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Awaitable, Callable, Sequence
+from contextlib import AbstractAsyncContextManager
+from typing import Any
+
+from fastapi import APIRouter, FastAPI, Request, Response
+from fastapi.routing import APIRoute
+from prometheus_client import CONTENT_TYPE_LATEST, Counter, Histogram, generate_latest
+
+from tab_common.errors import ERROR_RESPONSES, install_error_handlers
+from tab_common.logging import JOB_ID_HEADER, REQUEST_ID_HEADER, job_id_var, request_id_var
+from tab_schemas.common import CheckResult, Health
+
+ReadinessCheck = Callable[[FastAPI], Awaitable[CheckResult]]
+
+HTTP_REQUESTS = Counter(
+    "tab_http_requests_total", "HTTP requests served", ["service", "method", "route", "status"]
+)
+HTTP_LATENCY = Histogram(
+    "tab_http_request_seconds", "HTTP request latency", ["service", "method", "route"],
+    buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30, 60),
+)
+
+
+def _operation_id(route: APIRoute) -> str:
+    """Stable OpenAPI operation ids: `<tag>-<function>` (clients and contract tests key on them)."""
+    tag = route.tags[0] if route.tags else "default"
+    return f"{tag}-{route.name}"
+
+
+def build_app(
+    *,
+    service: str,
+    version: str,
+    routers: Sequence[APIRouter],
+    lifespan: Callable[[FastAPI], AbstractAsyncContextManager[None]] | None = None,
+    readiness: Sequence[ReadinessCheck] = (),
+    state: dict[str, Any] | None = None,
+) -> FastAPI:
+    """The app every service serves: its routers under /v1 plus /healthz, /readyz and /metrics."""
+    app = FastAPI(
+        title=f"TAB {service}",
+        version=version,
+        lifespan=lifespan,
+        generate_unique_id_function=_operation_id,
+        responses=ERROR_RESPONSES,
+    )
+    for key, value in (state or {}).items():
+        setattr(app.state, key, value)
+    install_error_handlers(app)
+
+    @app.middleware("http")
+    async def _context(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        request_id = request.headers.get(REQUEST_ID_HEADER) or uuid.uuid4().hex
+        t_req = request_id_var.set(request_id)
+        t_job = job_id_var.set(request.headers.get(JOB_ID_HEADER))
+        start = time.perf_counter()
+        route = request.scope.get("route")
+        try:
+            response = await call_next(request)
+        finally:
+            job_id_var.reset(t_job)
+            request_id_var.reset(t_req)
+        route = request.scope.get("route") or route
+        path = getattr(route, "path", "unmatched")
+        HTTP_REQUESTS.labels(service, request.method, path, str(response.status_code)).inc()
+        HTTP_LATENCY.labels(service, request.method, path).observe(time.perf_counter() - start)
+        response.headers[REQUEST_ID_HEADER] = request_id
+        return response
+
+    ops = APIRouter(tags=["ops"])
+
+    @ops.get("/healthz", response_model=Health)
+    async def healthz() -> Health:
+        """The process is alive."""
+        return Health(status="ok", service=service, version=version)
+
+    @ops.get("/readyz", response_model=Health, responses={503: {"model": Health}})
+    async def readyz(request: Request, response: Response) -> Health:
+        """Every dependency (Redis, downstream services, models) is ready."""
+        checks = [await check(request.app) for check in readiness]
+        ok = all(c.ok for c in checks)
+        if not ok:
+            response.status_code = 503
+        return Health(status="ok" if ok else "unavailable", service=service, version=version, checks=checks)
+
+    @ops.get("/metrics", response_class=Response)
+    async def metrics() -> Response:
+        """Prometheus metrics of this process."""
+        return Response(generate_latest(), media_type=CONTENT_TYPE_LATEST)
+
+    app.include_router(ops)
+    for router in routers:
+        app.include_router(router)
+    return app
+
+
+
+
+__all__ = ["HTTP_LATENCY", "HTTP_REQUESTS", "ReadinessCheck", "build_app"]

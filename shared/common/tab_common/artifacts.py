@@ -1,0 +1,55 @@
+"""Artifact references: paths relative to the data root, resolved without ever leaving it.
+
+The schema type `ArtifactRef` already refuses '..' and absolute paths; `resolve_ref` adds the check that
+needs the filesystem (a symlink inside the data root that points outside it).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from tab_common.errors import NotFound, ServiceError
+from tab_schemas.common import _check_artifact_ref
+
+
+class ArtifactEscape(ServiceError):
+    status_code = 422
+    code = "invalid_artifact_ref"
+
+
+def resolve_ref(data_root: Path, ref: str, *, must_exist: bool = True) -> Path:
+    """Absolute path of `ref` under `data_root`; raises `ArtifactEscape` or `NotFound` (artifact_not_found)."""
+    try:
+        clean = _check_artifact_ref(ref)
+    except ValueError as exc:
+        raise ArtifactEscape(str(exc), details={"ref": ref}) from exc
+    root = data_root.resolve()
+    path = (root / clean).resolve()
+    if path != root and root not in path.parents:
+        raise ArtifactEscape("artifact reference resolves outside the data root", details={"ref": ref})
+    if must_exist and not path.exists():
+        raise NotFound(f"artifact not found: {ref}", code="artifact_not_found", details={"ref": ref})
+    return path
+
+
+def to_ref(data_root: Path, path: Path) -> str:
+    """Reference of a path under the data root (the inverse of `resolve_ref`)."""
+    return path.resolve().relative_to(data_root.resolve()).as_posix()
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write via a temporary file and rename, so concurrent readers never see half a file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+__all__ = ["ArtifactEscape", "atomic_write_bytes", "resolve_ref", "to_ref"]

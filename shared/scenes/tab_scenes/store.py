@@ -1,0 +1,79 @@
+"""Where normalised scenes live under the data root, and how services load them.
+
+A registered scene is one JSON file, `registry/scenes/<scene_id>.json` (a `SceneModel`), written once by the
+agent at registration and read by every service; the frames themselves stay wherever the scan lies.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+
+from tab_schemas.scene import SceneModel
+
+REGISTRY_DIR = "registry/scenes"
+
+
+class SceneNotFound(LookupError):
+    """No registered scene with this id under the data root."""
+
+    def __init__(self, scene_id: str) -> None:
+        super().__init__(f"scene not found: {scene_id}")
+        self.scene_id = scene_id
+
+
+def scene_record_path(data_root: Path, scene_id: str) -> Path:
+    return data_root / REGISTRY_DIR / f"{scene_id}.json"
+
+
+def save_scene(data_root: Path, scene: SceneModel) -> Path:
+    """Write the normalised model atomically (readers on other hosts never see half a file)."""
+    path = scene_record_path(data_root, scene.scene_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(scene.model_dump_json())
+    tmp.replace(path)
+    _load_cached.cache_clear()
+    return path
+
+
+def load_scene(data_root: Path, scene_id: str) -> SceneModel:
+    """The registered scene; cached per (path, mtime) so a re-registration is seen at once."""
+    path = scene_record_path(data_root, scene_id)
+    try:
+        mtime = path.stat().st_mtime_ns
+    except FileNotFoundError as exc:
+        raise SceneNotFound(scene_id) from exc
+    return _load_cached(str(path), mtime)
+
+
+def delete_scene(data_root: Path, scene_id: str) -> bool:
+    path = scene_record_path(data_root, scene_id)
+    existed = path.exists()
+    path.unlink(missing_ok=True)
+    _load_cached.cache_clear()
+    return existed
+
+
+def list_scenes(data_root: Path) -> list[SceneModel]:
+    folder = data_root / REGISTRY_DIR
+    if not folder.is_dir():
+        return []
+    return [load_scene(data_root, p.stem) for p in sorted(folder.glob("*.json"))]
+
+
+@lru_cache(maxsize=64)
+def _load_cached(path: str, mtime_ns: int) -> SceneModel:
+    return SceneModel.model_validate(json.loads(Path(path).read_text()))
+
+
+__all__ = [
+    "REGISTRY_DIR",
+    "SceneNotFound",
+    "delete_scene",
+    "list_scenes",
+    "load_scene",
+    "save_scene",
+    "scene_record_path",
+]

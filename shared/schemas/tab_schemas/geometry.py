@@ -1,0 +1,172 @@
+"""Contract of the geometry service: the Build (reconstruct, centroid-complete, bbox, project).
+
+All 3D quantities are in the scene's aligned frame, metres. Boxes are `[cx, cy, cz, dx, dy, dz]`.
+A result that cannot be computed (no mask pixel, all depth invalid, a cloud emptied by cleaning) has
+status 'empty' and a reason, never NaN numbers.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from tab_schemas.common import ArtifactRef, Pixel, SceneId, StrictModel, Vec3
+
+FrameIndex = Annotated[int, Field(ge=0)]
+BuildStatus = Literal["ok", "empty"]
+
+
+class MaskedFrame(StrictModel):
+    frame: FrameIndex
+    mask: ArtifactRef = Field(description="PNG mask at colour resolution; non-zero = target.")
+
+
+class ReconstructOptions(StrictModel):
+    """Reference-code parameters by default, plus our robustness options (on where the benchmark shows gains)."""
+
+    erode_px: int = Field(default=2, ge=0, le=30, description="Mask erosion before lookup (colour pixels).")
+    drop_depth_edges: bool = Field(default=True, description="Drop pixels at depth discontinuities.")
+    depth_edge_m: float = Field(default=0.05, gt=0, description="Neighbour depth jump that marks an edge.")
+    max_depth_m: float | None = Field(default=6.0, gt=0, description="Ignore depth beyond this (None: no cap).")
+    max_points: int = Field(default=100_000, ge=1000, description="Seeded random subsample before cleaning.")
+    sor_neighbors: int = Field(default=35, ge=1)
+    sor_std_ratio: float = Field(default=1.5, gt=0)
+    dbscan_eps_m: float = Field(default=0.075, gt=0)
+    dbscan_min_points: int = Field(default=15, ge=1)
+    voxel_m: float | None = Field(default=None, gt=0, description="Optional voxel downsampling before DBSCAN.")
+    seed: int = 0
+
+
+class ReconstructRequest(StrictModel):
+    scene_id: SceneId
+    frames: list[MaskedFrame] = Field(max_length=2000)
+    options: ReconstructOptions = Field(default_factory=ReconstructOptions)
+    out: ArtifactRef = Field(description="Where to write the fused PLY, e.g. jobs/<id>/target.ply.")
+
+
+class ReconstructStats(StrictModel):
+    points_per_frame: dict[int, int]
+    raw_points: int
+    after_subsample: int
+    after_sor: int
+    after_dbscan: int
+    extent: Vec3 | None
+    centroid: Vec3 | None
+
+
+class ReconstructResponse(StrictModel):
+    status: BuildStatus
+    reason: str | None = None
+    cloud: ArtifactRef | None
+    stats: ReconstructStats
+
+
+class VisibilityOptions(StrictModel):
+    """Multi-View Geometric Expansion visibility test; epsilon 0.4 m as the paper."""
+
+    epsilon_m: float = Field(default=0.4, gt=0)
+    num_anchors: int = Field(default=8, ge=1, le=64, description="Anchor points sampled from the cloud.")
+    patch_px: int = Field(default=3, ge=0, le=15, description="Half-size of the depth patch read per anchor.")
+    min_visible_anchors: float = Field(default=0.5, ge=0, le=1, description="Fraction of anchors that must pass.")
+    min_depth_m: float = Field(default=0.1, ge=0)
+    border_px: int = Field(default=4, ge=0, description="Anchors closer than this to the border count as out.")
+    max_frames: int = Field(default=32, ge=1, le=2000, description="Cap on selected frames (the paper: 32).")
+    seed: int = 0
+
+
+class CentroidCompleteRequest(StrictModel):
+    scene_id: SceneId
+    cloud: ArtifactRef = Field(description="Preliminary target cloud (PLY) from reconstruct.")
+    frames: list[FrameIndex] | None = Field(default=None, description="Candidate frames; None = every valid frame.")
+    prefer_new: list[FrameIndex] = Field(
+        default_factory=list, description="Frames already collected: count as covered when ranking diversity."
+    )
+    options: VisibilityOptions = Field(default_factory=VisibilityOptions)
+
+
+class FrameVisibility(StrictModel):
+    frame: FrameIndex
+    visible: bool
+    score: float = Field(ge=0, le=1, description="Fraction of anchors that passed.")
+    prompts: list[Pixel] = Field(default_factory=list, description="Point prompts, colour-image pixels.")
+    reason: Literal["visible", "out_of_view", "behind_camera", "no_depth", "occluded"]
+
+
+class CentroidCompleteResponse(StrictModel):
+    status: BuildStatus
+    reason: str | None = None
+    centroid: Vec3 | None
+    frames: list[FrameVisibility] = Field(description="Every tested frame, in frame order.")
+    selected: list[FrameIndex] = Field(description="Visible frames ranked by view diversity, capped.")
+
+
+class AABB(StrictModel):
+    center: Vec3
+    size: Vec3
+    corners: list[Vec3] = Field(min_length=8, max_length=8)
+
+    def as_list(self) -> list[float]:
+        """The benchmarks' `[cx, cy, cz, dx, dy, dz]`."""
+        return [*self.center, *self.size]
+
+
+class OBB(StrictModel):
+    """Gravity-aligned oriented box: rotation about the aligned z axis only."""
+
+    center: Vec3
+    size: Vec3
+    yaw: float = Field(description="Radians, about +z.")
+    corners: list[Vec3] = Field(min_length=8, max_length=8)
+
+
+class BBoxRequest(StrictModel):
+    cloud: ArtifactRef
+
+
+class BBoxResponse(StrictModel):
+    status: BuildStatus
+    reason: str | None = None
+    num_points: int
+    aabb: AABB | None
+    obb: OBB | None
+
+
+class ProjectRequest(StrictModel):
+    scene_id: SceneId
+    points: list[Vec3] = Field(min_length=1, max_length=10000, description="Aligned-frame points, metres.")
+    frames: list[FrameIndex] = Field(min_length=1, max_length=2000)
+    epsilon_m: float = Field(default=0.4, gt=0)
+
+
+class FrameProjection(StrictModel):
+    frame: FrameIndex
+    pixels: list[Pixel] = Field(description="Colour-image pixels, one per point.")
+    depths: list[float] = Field(description="Depth-camera z of each point, metres.")
+    in_view: list[bool]
+    visible: list[bool] = Field(description="In view, valid depth, and not behind the observed surface.")
+
+
+class ProjectResponse(StrictModel):
+    results: list[FrameProjection]
+
+
+__all__ = [
+    "AABB",
+    "OBB",
+    "BBoxRequest",
+    "BBoxResponse",
+    "BuildStatus",
+    "CentroidCompleteRequest",
+    "CentroidCompleteResponse",
+    "FrameProjection",
+    "FrameVisibility",
+    "MaskedFrame",
+    "ProjectRequest",
+    "ProjectResponse",
+    "ReconstructOptions",
+    "ReconstructRequest",
+    "ReconstructResponse",
+    "ReconstructStats",
+    "VisibilityOptions",
+]

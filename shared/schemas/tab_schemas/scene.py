@@ -1,0 +1,134 @@
+"""The normalised scene model every service reads, and the agent's scene registration API.
+
+Conventions (docs/conventions.md): poses are camera-to-world in the scan's raw world frame; the axis
+alignment maps raw world to the benchmarks' aligned frame (floor at z = 0); depth units per metre are
+`depth_scale` (ScanNet: 1000, i.e. millimetres); pixel (u, v) has u to the right, v down, integer u at a
+pixel centre.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import Field
+
+from tab_schemas.common import ArtifactRef, Matrix4, SceneId, StrictModel, Vec3
+
+SceneLayout = Literal["tab", "sensreader", "manifest"]
+
+
+class Intrinsics(StrictModel):
+    """Pinhole intrinsics of one image stream, in pixels of that stream's own resolution."""
+
+    fx: float = Field(gt=0)
+    fy: float = Field(gt=0)
+    cx: float
+    cy: float
+    width: int = Field(gt=0)
+    height: int = Field(gt=0)
+
+
+class FrameRecord(StrictModel):
+    """One RGB-D frame. Invalid frames stay in the list (with their reason) so indices never shift."""
+
+    index: int = Field(ge=0, description="Position in the scene's temporal order, 0-based.")
+    name: str = Field(description="Source frame name, e.g. '00012'.")
+    color: ArtifactRef
+    depth: ArtifactRef
+    pose_c2w: Matrix4 | None = Field(description="Camera-to-world 4x4 (depth camera), raw world frame.")
+    valid: bool = True
+    invalid_reason: str | None = None
+
+
+class Bounds3D(StrictModel):
+    """Axis-aligned bounds in the aligned frame, metres."""
+
+    min: Vec3
+    max: Vec3
+
+
+class SceneModel(StrictModel):
+    """A scan normalised on read: what geometry, vision and the agent need, with no layout knowledge left."""
+
+    scene_id: SceneId
+    layout: SceneLayout
+    source: ArtifactRef = Field(description="Folder the scene was read from.")
+    depth_scale: float = Field(gt=0, description="Depth PNG units per metre (1000 = millimetres).")
+    color_intrinsics: Intrinsics
+    depth_intrinsics: Intrinsics
+    color_to_depth: Matrix4 | None = Field(
+        default=None, description="Colour-camera to depth-camera extrinsics; None means identity (registered)."
+    )
+    axis_alignment: Matrix4 = Field(description="Raw world to aligned frame.")
+    bounds: Bounds3D | None = Field(default=None, description="Camera-centre bounds plus a margin, aligned frame.")
+    frames: list[FrameRecord]
+    ground_truth: ArtifactRef | None = Field(
+        default=None, description="Folder of ground truth (objects.json, instances/NNNNN.png) if the scan has one."
+    )
+
+    @property
+    def valid_frames(self) -> list[FrameRecord]:
+        return [f for f in self.frames if f.valid]
+
+
+class SceneRegisterRequest(StrictModel):
+    """Register a scene from a folder under the data root."""
+
+    scene_id: SceneId | None = Field(default=None, description="Defaults to the folder's name.")
+    path: ArtifactRef = Field(description="Folder under the data root holding the scan.")
+    layout: SceneLayout | Literal["auto"] = "auto"
+    metadata: ArtifactRef | None = Field(
+        default=None,
+        description="TAB layout only: the ScanNet `<scene>.txt` metadata file, if not beside the frames.",
+    )
+    max_frames: int | None = Field(
+        default=None, ge=1, le=10000, description="Subsample evenly to at most this many frames (the paper: 300)."
+    )
+    ground_truth: ArtifactRef | None = Field(default=None, description="Ground-truth folder, if not auto-detected.")
+
+
+class InvalidFrame(StrictModel):
+    index: int
+    name: str
+    reason: str
+
+
+class ImageSize(StrictModel):
+    width: int
+    height: int
+
+
+class ScenePublic(StrictModel):
+    """What the agent API says about a registered scene."""
+
+    scene_id: SceneId
+    layout: SceneLayout
+    source: ArtifactRef
+    num_frames: int
+    num_valid_frames: int
+    color_size: ImageSize
+    depth_size: ImageSize
+    bounds: Bounds3D | None
+    invalid_frames: list[InvalidFrame]
+    has_ground_truth: bool
+    registered_at: datetime
+
+
+class SceneList(StrictModel):
+    data: list[ScenePublic]
+    count: int
+
+
+__all__ = [
+    "Bounds3D",
+    "FrameRecord",
+    "ImageSize",
+    "Intrinsics",
+    "InvalidFrame",
+    "SceneLayout",
+    "SceneList",
+    "SceneModel",
+    "ScenePublic",
+    "SceneRegisterRequest",
+]

@@ -1,0 +1,161 @@
+"""Contract of the vlm-proxy: one endpoint per kind of judgment the method makes.
+
+Every answer is parsed into a typed value or an explicit `unparseable` result carrying the raw text;
+a reply is never raised as an exception. Images are artifact references read from the data root.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import Field
+
+from tab_schemas.common import ArtifactRef, BoxXYXY, ModelAccounting, StrictModel
+
+Query = Annotated[str, Field(min_length=1, max_length=1000)]
+AnswerStatus = Literal["ok", "unparseable", "invalid"]
+
+
+class ParsedQuery(StrictModel):
+    """The paper's query parse: target phrase (noun + at most two inherent adjectives, no spatial words)."""
+
+    target_class: str = Field(min_length=1, max_length=100)
+    attributes: list[str] = Field(default_factory=list)
+    conditions: list[str] = Field(default_factory=list)
+    scene_feature: str = ""
+
+
+class FrameImage(StrictModel):
+    """An image shown to the VLM; `box_xyxy` names the target box drawn on it, if any (colour pixels)."""
+
+    frame: int = Field(ge=0)
+    image: ArtifactRef
+    box_xyxy: BoxXYXY | None = None
+
+
+class ParseQueryRequest(StrictModel):
+    query: Query
+
+
+class ParseQueryResponse(StrictModel):
+    status: AnswerStatus
+    parsed: ParsedQuery | None
+    raw: str | None = None
+    accounting: ModelAccounting
+
+
+class SceneFilterRequest(StrictModel):
+    query: Query
+    parsed: ParsedQuery
+    frames: list[FrameImage] = Field(min_length=1, max_length=500)
+
+
+class YesNoResult(StrictModel):
+    frame: int
+    status: AnswerStatus
+    answer: bool | None
+    raw: str | None = None
+
+
+class SceneFilterResponse(StrictModel):
+    results: list[YesNoResult]
+    accounting: ModelAccounting
+
+
+class ScoreRequest(StrictModel):
+    query: Query
+    parsed: ParsedQuery
+    frames: list[FrameImage] = Field(min_length=1, max_length=500)
+
+
+class ScoreResult(StrictModel):
+    frame: int
+    status: AnswerStatus
+    is_present: bool | None
+    score: float | None = Field(default=None, ge=0, le=5)
+    raw: str | None = None
+
+
+class ScoreResponse(StrictModel):
+    results: list[ScoreResult]
+    accounting: ModelAccounting
+
+
+class VerifyTrackRequest(StrictModel):
+    """Semantic Temporal Expansion: is the boxed target of the reference clip the same instance in `candidate`?"""
+
+    query: Query
+    parsed: ParsedQuery
+    reference_clip: list[FrameImage] = Field(min_length=1, max_length=64)
+    candidate: FrameImage
+
+
+class VerifyTrackResponse(StrictModel):
+    status: AnswerStatus
+    answer: bool | None
+    raw: str | None = None
+    accounting: ModelAccounting
+
+
+class MarkBox(StrictModel):
+    id: int = Field(ge=0)
+    box_xyxy: BoxXYXY
+
+
+class SelectMarkRequest(StrictModel):
+    """Set-of-Marks: which numbered instance is the target? (the paper's single-candidate rule applies)."""
+
+    query: Query
+    parsed: ParsedQuery
+    image: FrameImage = Field(description="The marked image (vision /v1/marks output).")
+    marks: list[MarkBox] = Field(min_length=1, max_length=200)
+
+
+class SelectMarkResponse(StrictModel):
+    """`mark_id` None with status 'ok' means the VLM answered -1 (no candidate matches)."""
+
+    status: AnswerStatus
+    mark_id: int | None
+    raw: str | None = None
+    accounting: ModelAccounting
+
+
+class ChatMessage(StrictModel):
+    role: Literal["system", "user", "assistant"]
+    content: str = Field(max_length=200_000)
+
+
+class ChatRequest(StrictModel):
+    """One planner step (ReAct) through the VLM; text only."""
+
+    messages: list[ChatMessage] = Field(min_length=1, max_length=200)
+    max_tokens: int = Field(default=1024, ge=1, le=8192)
+    stop: list[str] | None = Field(default=None, max_length=8)
+
+
+class ChatResponse(StrictModel):
+    content: str
+    accounting: ModelAccounting
+
+
+__all__ = [
+    "AnswerStatus",
+    "ChatMessage",
+    "ChatRequest",
+    "ChatResponse",
+    "FrameImage",
+    "MarkBox",
+    "ParseQueryRequest",
+    "ParseQueryResponse",
+    "ParsedQuery",
+    "SceneFilterRequest",
+    "SceneFilterResponse",
+    "ScoreRequest",
+    "ScoreResponse",
+    "ScoreResult",
+    "SelectMarkRequest",
+    "SelectMarkResponse",
+    "VerifyTrackRequest",
+    "VerifyTrackResponse",
+    "YesNoResult",
+]
