@@ -66,7 +66,7 @@ ablation: $(STAMP)
 	$(BIN)/python -m tab_eval ablation $(ARGS)
 
 compose-check: $(STAMP)
-	$(BIN)/docker-compose -f docker-compose.yml config -q
+	$$($(BIN)/python -c 'import compose, pathlib; print(pathlib.Path(compose.__file__).parent / "docker-compose")') -f docker-compose.yml config -q
 
 clean: down
 	rm -rf var $(VENV)
