@@ -8,12 +8,25 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import AfterValidator, Field, model_validator
 
 from tab_schemas.common import ArtifactRef, BoxXYXY, ModelAccounting, Pixel, SceneId, StrictModel
 
 FrameIndex = Annotated[int, Field(ge=0)]
-Prompt = Annotated[str, Field(min_length=1, max_length=200, description="Text prompt, e.g. a target class.")]
+
+
+def _check_prompt(value: str) -> str:
+    """A prompt of only whitespace is as empty as '' (a model would segment nothing meaningful)."""
+    if not value.strip():
+        raise ValueError("prompt must contain a non-space character")
+    return value
+
+
+Prompt = Annotated[
+    str,
+    Field(min_length=1, max_length=200, description="Text prompt, e.g. a target class."),
+    AfterValidator(_check_prompt),
+]
 Threshold = Annotated[float, Field(ge=0.0, le=1.0)]
 
 
@@ -104,6 +117,7 @@ class DetectRequest(StrictModel):
     threshold: Threshold = 0.35
     text_threshold: Threshold = 0.25
     backend: str | None = None
+    use_cache: bool = Field(default=True, description="False recomputes (benchmarks of the reference schedule).")
 
 
 class DetectResponse(StrictModel):

@@ -1,0 +1,1 @@
+"""HTTP layer of the vision service: thin routers over `tab_vision.service`."""

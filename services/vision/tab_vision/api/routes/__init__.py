@@ -1,0 +1,1 @@
+"""Routers of the vision service, one module per endpoint family."""

@@ -1,0 +1,23 @@
+"""POST /v1/marks and GET /v1/backends."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+
+from tab_schemas.vision import BackendList, MarksRequest, MarksResponse
+from tab_vision.api.deps import get_service, run_limited
+
+router = APIRouter(prefix="/v1", tags=["vision"])
+
+
+@router.post("/marks", response_model=MarksResponse)
+async def marks(body: MarksRequest, request: Request) -> MarksResponse:
+    """Render the Set-of-Marks image (or style 'target': only the chosen box) as a PNG artifact."""
+    service = get_service(request)
+    return await run_limited(request, lambda: service.marks(body))
+
+
+@router.get("/backends", response_model=BackendList)
+async def backends(request: Request) -> BackendList:
+    """Loaded backends per kind, their model, device, dtype and readiness, and the defaults."""
+    return get_service(request).registry.info()

@@ -1,0 +1,1 @@
+"""Segmentation and detection backends behind one Protocol per kind, and the registry that loads them."""

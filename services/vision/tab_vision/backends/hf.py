@@ -1,0 +1,240 @@
+"""Transformers backends: SAM3 (text), SAM3 tracker and SAM v1 (points/boxes), GroundingDINO (detection).
+
+Each is a thin adapter: processor -> model -> the processor's own post-processing, plus our de-duplication.
+Model outputs are cast to float32 before post-processing so thresholds behave the same in bf16.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
+from tab_vision.backends.loader import Placement, load_pretrained
+from tab_vision.postprocess import box_iou_matrix, greedy_nms, mask_iou_matrix
+
+_WARMUP_HW = (240, 320)
+
+
+def _clip_box(box: Sequence[float], size_hw: tuple[int, int]) -> tuple[float, float, float, float]:
+    """xyxy box clipped to the image (DETR-style heads may predict boxes reaching outside it)."""
+    h, w = size_hw
+    x1, y1, x2, y2 = (float(v) for v in box)
+    return min(max(x1, 0.0), w), min(max(y1, 0.0), h), min(max(x2, 0.0), w), min(max(y2, 0.0), h)
+
+
+def _float_outputs(outputs: Any, names: Sequence[str]) -> Any:
+    """Copy of a ModelOutput with the named tensors in float32 (post-processing thresholds in full precision)."""
+    return type(outputs)(**{n: getattr(outputs, n).float() for n in names if getattr(outputs, n, None) is not None})
+
+
+class _HFBackend:
+    """Shared identity, placement and a lock that serialises forward passes of one model (GPU memory)."""
+
+    name: str
+    kinds: tuple[BackendKind, ...]
+    model_cls_name: str
+
+    def __init__(self, source: str, placement: Placement, *, dedupe_iou: float = 0.7, mask_threshold: float = 0.5,
+                 local_files_only: bool = False) -> None:
+        import transformers
+
+        self.model_id = source
+        self.placement = placement
+        self.device = placement.device_name
+        self.dtype = placement.dtype_name
+        self.dedupe_iou = dedupe_iou
+        self.mask_threshold = mask_threshold
+        self.model, self.processor = load_pretrained(
+            getattr(transformers, self.model_cls_name), source, placement, local_files_only=local_files_only
+        )
+        self._lock = threading.Lock()
+
+    def _to_device(self, inputs: Any) -> dict[str, Any]:
+        """Processor tensors on the device; floating ones in the model dtype, integer ids and labels unchanged."""
+        dev, dtype = self.placement.device, self.placement.dtype
+        return {
+            k: (v.to(dev, dtype=dtype) if v.is_floating_point() else v.to(dev)) if isinstance(v, torch.Tensor) else v
+            for k, v in inputs.items()
+            if k not in ("original_sizes", "reshaped_input_sizes")
+        }
+
+    def _forward(self, **inputs: Any) -> Any:
+        with self._lock, torch.inference_mode():
+            return self.model(**inputs)
+
+    @staticmethod
+    def _images(frames: Sequence[FrameInput]) -> list[np.ndarray]:
+        return [f.image for f in frames]
+
+
+class Sam3TextBackend(_HFBackend):
+    """SAM3 text prompts: every instance, score = sigmoid(class) x sigmoid(presence) as in the reference."""
+
+    name = "sam3"
+    kinds: tuple[BackendKind, ...] = ("segment",)
+    model_cls_name = "Sam3Model"
+
+    def segment(
+        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
+    ) -> list[list[Detection]]:
+        images = self._images(frames)
+        inputs = self.processor(images=images, text=[prompt] * len(images), return_tensors="pt")
+        sizes = [tuple(int(v) for v in s) for s in inputs["original_sizes"].tolist()]
+        outputs = self._forward(**self._to_device(inputs))
+        return self.postprocess(outputs, sizes, threshold, label=prompt)
+
+    def postprocess(
+        self, outputs: Any, sizes: Sequence[tuple[int, int]], threshold: float, label: str | None = None
+    ) -> list[list[Detection]]:
+        """Threshold scores, binarise upsampled masks at `mask_threshold`, then drop duplicates by mask IoU."""
+        outputs = _float_outputs(outputs, ("pred_logits", "pred_boxes", "pred_masks", "presence_logits"))
+        results = self.processor.post_process_instance_segmentation(
+            outputs, threshold=threshold, mask_threshold=self.mask_threshold, target_sizes=list(sizes)
+        )
+        return [self._frame_detections(r, hw, label) for r, hw in zip(results, sizes, strict=True)]
+
+    def _frame_detections(
+        self, result: dict[str, torch.Tensor], size_hw: tuple[int, int], label: str | None
+    ) -> list[Detection]:
+        scores = result["scores"].cpu().numpy().astype(np.float64)
+        masks = result["masks"].bool().cpu().numpy()
+        boxes = result["boxes"].cpu().numpy().astype(np.float64)
+        if len(scores) == 0:
+            return []
+        keep = greedy_nms(mask_iou_matrix(masks), scores, self.dedupe_iou)
+        out = []
+        for i in keep:
+            if not masks[i].any():
+                continue
+            box = _clip_box(boxes[i], size_hw)
+            out.append(Detection(score=float(np.clip(scores[i], 0, 1)), box_xyxy=box, mask=masks[i], label=label))
+        return out
+
+    def warmup(self) -> None:
+        frame = np.zeros((*_WARMUP_HW, 3), dtype=np.uint8)
+        inputs = self.processor(images=[frame], text=["object"], return_tensors="pt")
+        self._forward(**self._to_device(inputs))
+
+
+class _PointBackend(_HFBackend):
+    """Point/box prompts; prompts are grouped by shape so one forward pass serves a batch of frames."""
+
+    kinds: tuple[BackendKind, ...] = ("segment_points",)
+
+    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
+        out: list[Detection | None] = [None] * len(queries)
+        groups: dict[tuple[bool, bool], list[int]] = {}
+        for i, q in enumerate(queries):
+            groups.setdefault((bool(q.points), q.box_xyxy is not None), []).append(i)
+        for (has_points, has_box), idx in groups.items():
+            images = [frames[i].image for i in idx]
+            kwargs: dict[str, Any] = {}
+            if has_points:
+                kwargs["input_points"] = [[[list(p) for p in queries[i].points]] for i in idx]
+                kwargs["input_labels"] = [[list(queries[i].labels)] for i in idx]
+            if has_box:
+                kwargs["input_boxes"] = [[list(queries[i].box_xyxy or ())] for i in idx]
+            inputs = self.processor(images=images, return_tensors="pt", **kwargs)
+            outputs = self._forward(**self._to_device(inputs), multimask_output=False)
+            for i, det in zip(idx, self.postprocess(outputs, inputs), strict=True):
+                out[i] = det
+        return out
+
+    def postprocess(self, outputs: Any, inputs: Any) -> list[Detection | None]:
+        """One mask per image: logits upsampled to the original size, binarised at 0 (p = 0.5).
+
+        The score is the model's predicted IoU of its mask, clipped to [0, 1].
+        """
+        masks = self._post_process_masks(outputs.pred_masks.float().cpu(), inputs)
+        scores = outputs.iou_scores.float().clamp(0, 1).cpu().numpy()
+        dets: list[Detection | None] = []
+        for b, m in enumerate(masks):
+            mask = m[0, 0].bool().numpy()
+            box = box_of_mask(mask)
+            dets.append(None if box is None else Detection(score=float(scores[b, 0, 0]), box_xyxy=box, mask=mask))
+        return dets
+
+    def _post_process_masks(self, pred_masks: torch.Tensor, inputs: Any) -> list[torch.Tensor]:
+        return self.processor.post_process_masks(pred_masks, inputs["original_sizes"], mask_threshold=0.0)
+
+    def warmup(self) -> None:
+        frame = np.zeros((*_WARMUP_HW, 3), dtype=np.uint8)
+        inputs = self.processor(images=[frame], input_points=[[[[10.0, 10.0]]]], input_labels=[[[1]]],
+                                return_tensors="pt")
+        self._forward(**self._to_device(inputs), multimask_output=False)
+
+
+class Sam3TrackerBackend(_PointBackend):
+    """SAM3's tracker head (the SAM2-style promptable decoder) on single images."""
+
+    name = "sam3_tracker"
+    model_cls_name = "Sam3TrackerModel"
+
+
+class SamBackend(_PointBackend):
+    """SAM v1 (facebook/sam-vit-*): padded square input, so masks are cropped with `reshaped_input_sizes`."""
+
+    name = "sam"
+    model_cls_name = "SamModel"
+
+    def _post_process_masks(self, pred_masks: torch.Tensor, inputs: Any) -> list[torch.Tensor]:
+        return self.processor.post_process_masks(
+            pred_masks, inputs["original_sizes"], inputs["reshaped_input_sizes"], mask_threshold=0.0
+        )
+
+
+class GroundingDinoBackend(_HFBackend):
+    """GroundingDINO open-vocabulary boxes; post-processing takes `threshold` (not `box_threshold`) in v5."""
+
+    name = "groundingdino"
+    kinds: tuple[BackendKind, ...] = ("detect",)
+    model_cls_name = "GroundingDinoForObjectDetection"
+
+    def detect(
+        self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float
+    ) -> list[list[Detection]]:
+        images = self._images(frames)
+        text = prompt if prompt.rstrip().endswith(".") else prompt.rstrip() + "."
+        inputs = self.processor(images=images, text=[text.lower()] * len(images), return_tensors="pt", padding=True)
+        outputs = self._forward(**self._to_device(inputs))
+        sizes = [img.shape[:2] for img in images]
+        return self.postprocess(outputs, inputs["input_ids"], sizes, threshold, text_threshold)
+
+    def postprocess(
+        self, outputs: Any, input_ids: torch.Tensor, sizes: Sequence[tuple[int, int]], threshold: float,
+        text_threshold: float,
+    ) -> list[list[Detection]]:
+        """The processor's grounded post-processing, then box NMS at `dedupe_iou` (DETR queries can repeat)."""
+        outputs = _float_outputs(outputs, ("logits", "pred_boxes"))
+        results = self.processor.post_process_grounded_object_detection(
+            outputs, input_ids.cpu(), threshold=threshold, text_threshold=text_threshold, target_sizes=list(sizes)
+        )
+        frames_out = []
+        for r, hw in zip(results, sizes, strict=True):
+            scores = r["scores"].cpu().numpy().astype(np.float64)
+            boxes = r["boxes"].cpu().numpy().astype(np.float64)
+            labels = r.get("text_labels") or [None] * len(scores)
+            keep = greedy_nms(box_iou_matrix(boxes), scores, self.dedupe_iou) if len(scores) else []
+            frames_out.append([
+                Detection(score=float(np.clip(scores[i], 0, 1)), box_xyxy=_clip_box(boxes[i], hw),
+                          label=labels[i] or None)
+                for i in keep
+            ])
+        return frames_out
+
+    def warmup(self) -> None:
+        frame = np.zeros((*_WARMUP_HW, 3), dtype=np.uint8)
+        inputs = self.processor(images=[frame], text=["object."], return_tensors="pt")
+        self._forward(**self._to_device(inputs))
+
+
+MODEL_BACKENDS: dict[str, type[_HFBackend]] = {
+    cls.name: cls for cls in (Sam3TextBackend, Sam3TrackerBackend, SamBackend, GroundingDinoBackend)
+}
+
+__all__ = ["MODEL_BACKENDS", "GroundingDinoBackend", "Sam3TextBackend", "Sam3TrackerBackend", "SamBackend"]
