@@ -99,6 +99,11 @@ class GroundResult(StrictModel):
     threshold_used: float
     fallbacks: list[str] = Field(default_factory=list, description="Fallbacks taken, in order.")
     artifacts: dict[str, ArtifactRef] = Field(default_factory=dict)
+    planner: Literal["skill", "react"] = "skill"
+    stages_run: list[str] = Field(default_factory=list, description="Tools run, in order (from the trace).")
+    timings: dict[str, float] = Field(default_factory=dict, description="Wall seconds per stage.")
+    accounting: JobAccounting = Field(default_factory=JobAccounting)
+    wall_s: float = Field(default=0.0, ge=0, description="Wall seconds of the pipeline run.")
 
 
 class JobPublic(StrictModel):
@@ -136,6 +141,18 @@ class JobEvent(StrictModel):
     data: dict[str, Any] = Field(default_factory=dict)
 
 
+class JobArtifact(StrictModel):
+    """One file under `jobs/<job_id>/`, downloadable at `/v1/jobs/{id}/artifacts/{name}`."""
+
+    name: str = Field(description="Path inside the job's folder, '/'-separated.")
+    size_bytes: int = Field(ge=0)
+
+
+class JobArtifactList(StrictModel):
+    data: list[JobArtifact]
+    count: int
+
+
 __all__ = [
     "ACTIVE_STATUSES",
     "TERMINAL_STATUSES",
@@ -144,6 +161,8 @@ __all__ = [
     "GroundRequest",
     "GroundResult",
     "JobAccounting",
+    "JobArtifact",
+    "JobArtifactList",
     "JobEvent",
     "JobList",
     "JobPublic",

@@ -1,0 +1,123 @@
+"""Calls several tools share: cached text segmentation, target rendering, instance association."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Sequence
+
+from tab_agent.pipeline.meter import VISION_MARKS, VISION_SEGMENT
+from tab_agent.pipeline.registry import ToolUsageError
+from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import Track
+from tab_schemas.vision import (
+    FrameInstances,
+    Instance,
+    Mark,
+    MarksRequest,
+    MarksResponse,
+    SegmentRequest,
+    SegmentResponse,
+)
+from tab_schemas.vlm import FrameImage, ParsedQuery
+
+#: Minimum box IoU with the previous frame's target for an instance to be the same target in the next frame.
+MIN_ASSOCIATION_IOU = 0.1
+
+
+def parsed(run: Run) -> ParsedQuery:
+    if run.state.parsed is None:
+        raise ToolUsageError("missing_prerequisite", "call query_parse first")
+    return run.state.parsed
+
+
+async def segments(run: Run, frames: Sequence[int], threshold: float) -> dict[int, FrameInstances]:
+    """Text-prompted instances (with masks) of the target class per frame, each frame segmented once per job.
+
+    The reference schedule recomputes every time, as the reference code does, to benchmark the difference.
+    """
+    state = run.state
+    prompt = parsed(run).target_class
+    if state.reference_schedule:
+        return await _segment(run, list(frames), prompt, threshold, use_cache=False)
+    cache = state.segments.setdefault((prompt, threshold), {})
+    missing = [f for f in dict.fromkeys(frames) if f not in cache]
+    if missing:
+        cache.update(await _segment(run, missing, prompt, threshold, use_cache=True))
+    return {f: cache[f] for f in frames}
+
+
+async def _segment(run: Run, frames: list[int], prompt: str, threshold: float, *, use_cache: bool
+                   ) -> dict[int, FrameInstances]:
+    if not frames:
+        return {}
+    body = SegmentRequest(scene_id=run.state.scene.scene_id, frames=frames, prompt=prompt, threshold=threshold,
+                          use_cache=use_cache)
+    out = await run.meter.call("vision", VISION_SEGMENT, body, SegmentResponse)
+    return {r.frame: r for r in out.results}
+
+
+def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
+def associate(previous: Track, frame: int, instances: FrameInstances) -> Track | None:
+    """The instance of `frame` that continues `previous`: highest box IoU, at least `MIN_ASSOCIATION_IOU`.
+
+    Adjacent frames move little, so geometric overlap identifies the instance as well as a second VLM call
+    (the reference asks the VLM for a mark id again) at no model cost.
+    """
+    best: Instance | None = None
+    best_iou = MIN_ASSOCIATION_IOU
+    for inst in instances.instances:
+        iou = box_iou(previous.box_xyxy, inst.box_xyxy)
+        if iou >= best_iou:
+            best, best_iou = inst, iou
+    if best is None:
+        return None
+    return Track(frame=frame, box_xyxy=list(best.box_xyxy), mask=best.mask, instance_id=best.id)
+
+
+def track_of(frame: int, inst: Instance) -> Track:
+    return Track(frame=frame, box_xyxy=list(inst.box_xyxy), mask=inst.mask, instance_id=inst.id)
+
+
+async def render_target(run: Run, track: Track, out: str | None = None) -> Track:
+    """The frame with only the target's box drawn (vision marks style 'target'), as the VLM's reference clip uses."""
+    body = MarksRequest(scene_id=run.state.scene.scene_id, frame=track.frame, style="target",
+                        marks=[Mark(id=0, box_xyxy=track.box_xyxy, mask=track.mask)],
+                        out=out or f"{run.job_dir_ref}/clip/{track.frame:05d}.png")
+    rendered = await run.meter.call("vision", VISION_MARKS, body, MarksResponse)
+    return Track(frame=track.frame, box_xyxy=track.box_xyxy, mask=track.mask, instance_id=track.instance_id,
+                 image=rendered.image)
+
+
+async def render_targets(run: Run, tracks: Sequence[Track]) -> list[Track]:
+    return list(await asyncio.gather(*(render_target(run, t) for t in tracks)))
+
+
+def clip_image(track: Track) -> FrameImage:
+    if track.image is None:
+        raise ValueError(f"track of frame {track.frame} has no rendered image")
+    return FrameImage(frame=track.frame, image=track.image, box_xyxy=track.box_xyxy)
+
+
+def raw_image(run: Run, frame: int) -> FrameImage:
+    return FrameImage(frame=frame, image=run.state.color(frame))
+
+
+__all__ = [
+    "MIN_ASSOCIATION_IOU",
+    "associate",
+    "box_iou",
+    "clip_image",
+    "parsed",
+    "raw_image",
+    "render_target",
+    "render_targets",
+    "segments",
+    "track_of",
+]

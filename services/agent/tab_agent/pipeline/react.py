@@ -1,0 +1,88 @@
+"""The `react` planner: the paper's Thought/Action loop through vlm-proxy /v1/chat, at most `max_steps` steps.
+
+Faults in the model's output (no action, bad JSON, unknown tool, bad arguments, a method failure) become the
+next observation and the loop goes on; our own faults (a service down) propagate. The box is the bbox tool's
+result in the typed state, never text scraped from the chat.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from functools import lru_cache
+from importlib import resources
+
+import jinja2
+
+from tab_agent.pipeline.api import PipelineFailure
+from tab_agent.pipeline.meter import VLM_CHAT
+from tab_agent.pipeline.react_parse import ReplyError, Terminal, parse_reply
+from tab_agent.pipeline.registry import ToolRegistry
+from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import PipelineState
+from tab_schemas.vlm import ChatMessage, ChatRequest, ChatResponse
+
+#: Failure codes an Abort may name; anything else is reported as 'aborted'.
+FAILURE_CODES = frozenset({"no_target_frames", "no_reference_view", "empty_reconstruction", "no_target_masks",
+                           "query_unparseable", "no_valid_frames"})
+_CODE = re.compile(r"[a-z_]+")
+
+
+@lru_cache(maxsize=1)
+def skill_text() -> str:
+    return resources.files("tab_agent.pipeline").joinpath("prompts/skill.md").read_text()
+
+
+def system_prompt(registry: ToolRegistry) -> str:
+    """The paper's agent system prompt, with the skill and the tools rendered as JSON."""
+    env = jinja2.Environment(undefined=jinja2.StrictUndefined, autoescape=False, keep_trailing_newline=True)
+    template = resources.files("tab_agent.pipeline").joinpath("prompts/react_system.md.j2").read_text()
+    return env.from_string(template).render(
+        skill=skill_text(), tools_json=json.dumps(registry.describe(), indent=1), tool_names=", ".join(registry.names)
+    )
+
+
+def user_prompt(state: PipelineState) -> str:
+    """The task, plus the switches the skill's conditional steps depend on, as JSON."""
+    opts = state.options
+    settings = {"ste": opts.ste, "mge": opts.mge, "secondary_view": opts.secondary_view,
+                "threshold_ladder": state.ladder()}
+    return (f"The scene_id is {state.scene.scene_id}. The query is: {state.request.query}\n"
+            f"Settings: {json.dumps(settings)}")
+
+
+async def run_react(run: Run) -> None:
+    """Loop until Finish with a box, Abort, or the step bound (`max_steps_reached`)."""
+    messages = [ChatMessage(role="system", content=system_prompt(run.registry)),
+                ChatMessage(role="user", content=user_prompt(run.state))]
+    for _ in range(run.state.options.max_steps):
+        with run.meter.stage("planner"):
+            chat = await run.meter.call("vlm", VLM_CHAT, ChatRequest(messages=messages, stop=["\nObservation:"]),
+                                        ChatResponse)
+        reply = chat.content
+        messages.append(ChatMessage(role="assistant", content=reply))
+        action = parse_reply(reply)
+        if isinstance(action, ReplyError):
+            record = run.trace.new_step(action.thought, reply.strip()[-200:], raw_reply=reply,
+                                        error={"code": action.code, "message": action.message})
+        elif isinstance(action, Terminal):
+            if action.kind == "Abort":
+                code = next(iter(_CODE.findall(action.text)), "")
+                run.trace.new_step(action.thought, f"Abort[{action.text}]", raw_reply=reply)
+                code = code if code in FAILURE_CODES else "aborted"
+                raise PipelineFailure(code, f"the planner aborted: {action.text}")
+            if run.state.bbox is not None:
+                run.trace.new_step(action.thought, f"Finish[{action.text}]", raw_reply=reply)
+                return
+            record = run.trace.new_step(action.thought, f"Finish[{action.text}]", raw_reply=reply, error={
+                "code": "no_box_yet", "message": "Finish came before calculate_bbox produced a box; go on."})
+        else:
+            try:
+                record = await run.invoke(action.name, action.args, action.thought, raw_reply=reply)
+            except PipelineFailure:
+                record = run.trace.steps[-1]
+        messages.append(ChatMessage(role="user", content=f"Observation: {record.observation_text()}"))
+    raise PipelineFailure("max_steps_reached", f"no Finish within {run.state.options.max_steps} steps")
+
+
+__all__ = ["FAILURE_CODES", "run_react", "skill_text", "system_prompt", "user_prompt"]

@@ -1,0 +1,320 @@
+"""Tools of the expansion and Build half: STE, secondary view, masks, reconstruction, MGE, the box."""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Sequence
+
+from pydantic import Field
+
+from tab_agent.pipeline.api import PipelineFailure
+from tab_agent.pipeline.helpers import (
+    associate,
+    clip_image,
+    parsed,
+    raw_image,
+    render_target,
+    render_targets,
+    segments,
+    track_of,
+)
+from tab_agent.pipeline.meter import (
+    GEOMETRY_BBOX,
+    GEOMETRY_CENTROID,
+    GEOMETRY_RECONSTRUCT,
+    VISION_MARKS,
+    VISION_SEGMENT_POINTS,
+    VLM_VERIFY_TRACK,
+)
+from tab_agent.pipeline.registry import ToolUsageError
+from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import Track
+from tab_agent.pipeline.ste import DirectionResult, expand_direction
+from tab_agent.pipeline.tools_think import NoArgs, select_mark
+from tab_schemas.common import StrictModel
+from tab_schemas.geometry import (
+    BBoxRequest,
+    BBoxResponse,
+    CentroidCompleteRequest,
+    CentroidCompleteResponse,
+    MaskedFrame,
+    ReconstructRequest,
+    ReconstructResponse,
+    VisibilityOptions,
+)
+from tab_schemas.vision import (
+    Mark,
+    MarksRequest,
+    MarksResponse,
+    PointPrompt,
+    SegmentPointsRequest,
+    SegmentPointsResponse,
+)
+from tab_schemas.vlm import VerifyTrackRequest, VerifyTrackResponse
+
+#: Frames verified concurrently per STE step (speculation); 1 is the sequential rule.
+STE_WINDOW = 3
+#: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
+CLIP_MAX = 8
+
+
+class ExpansionArgs(StrictModel):
+    max_frames: int | None = Field(
+        default=None, ge=0, le=300, description="Frame budget, split evenly over both directions (default: 32)."
+    )
+
+
+class ExpansionOut(StrictModel):
+    frames: str
+    count: int
+    forward: int
+    backward: int
+    stops: dict[str, str] = Field(description="Why each direction stopped.")
+    verified: int = Field(description="VLM verifications made.")
+
+
+async def vlm_frame_expansion(run: Run, args: ExpansionArgs) -> ExpansionOut:
+    state = run.state
+    if state.reference is None or state.reference.image is None:
+        raise ToolUsageError("missing_prerequisite", "call segment_target_in_reference first")
+    budget = state.options.ste_max_frames if args.max_frames is None else args.max_frames
+    fwd, bwd = await _expand_from(run, state.reference, budget // 2, frozenset({state.reference.frame}))
+    state.ste = sorted([*fwd.accepted, *bwd.accepted], key=lambda t: t.frame)
+    state.frame_sets["ste"] = [t.frame for t in state.collected]
+    return ExpansionOut(frames="ste", count=len(state.ste), forward=len(fwd.accepted), backward=len(bwd.accepted),
+                        stops={"forward": fwd.stop, "backward": bwd.stop}, verified=fwd.verified + bwd.verified)
+
+
+async def _expand_from(run: Run, seed: Track, per_direction: int, collected: frozenset[int]
+                       ) -> tuple[DirectionResult[Track], DirectionResult[Track]]:
+    """Forward, then backward from `seed`, over the job's frame order; the backward clip holds the forward frames."""
+    order = run.state.frames
+    pos = order.index(seed.frame)
+    window = 1 if run.state.reference_schedule else STE_WINDOW
+
+    async def prepare(previous: Track, span: Sequence[int]) -> list[Track]:
+        found = await segments(run, span, run.state.threshold)
+        chain: list[Track] = []
+        for frame in span:
+            nxt = associate(chain[-1] if chain else previous, frame, found[frame])
+            if nxt is None:
+                break
+            chain.append(nxt)
+        return await render_targets(run, chain)
+
+    async def verify(clip: list[Track], candidates: list[Track]) -> list[bool]:
+        with run.meter.round():
+            return list(await asyncio.gather(*(_verify(run, [*clip, *candidates[:k]], c)
+                                               for k, c in enumerate(candidates))))
+
+    kw = {"window": window, "prepare": prepare, "verify": verify}
+    fwd = await expand_direction(seed, order[pos + 1:], [seed], budget=per_direction, collected=collected, **kw)
+    done = collected | {t.frame for t in fwd.accepted}
+    bwd = await expand_direction(seed, order[:pos][::-1], [seed, *fwd.accepted], budget=per_direction,
+                                 collected=done, **kw)
+    return fwd, bwd
+
+
+async def _verify(run: Run, clip: list[Track], candidate: Track) -> bool:
+    shown = sorted([clip[0], *clip[1:][-(CLIP_MAX - 1):]], key=lambda t: t.frame)
+    body = VerifyTrackRequest(query=run.state.request.query, parsed=parsed(run),
+                              reference_clip=[clip_image(t) for t in shown], candidate=raw_image(run, candidate.frame))
+    out = await run.meter.call("vlm", VLM_VERIFY_TRACK, body, VerifyTrackResponse)
+    return out.status == "ok" and bool(out.answer)
+
+
+class SecondaryOut(StrictModel):
+    frames: str
+    count: int
+    seed_frame: int | None = None
+
+
+async def expand_from_secondary_view(run: Run, _: NoArgs) -> SecondaryOut:
+    """The reference code's extra expansion from a distant high-scoring view; skipped (recorded) when it fails."""
+    state = run.state
+    if state.reference is None:
+        raise ToolUsageError("missing_prerequisite", "call vlm_frame_expansion first")
+    have = {t.frame for t in state.collected}
+    best = max(state.scores.values(), default=0.0)
+    pool = [f for f in state.frame_sets.get("ranked", []) if f not in have
+            and state.scores.get(f, 0.0) > 0 and (state.scores[f] >= 4 or state.scores[f] == best)]
+    if not pool:
+        run.fallback("secondary_view_skipped:no_candidate")
+        return SecondaryOut(frames="ste", count=0)
+    pick = max(pool, key=lambda f: (min(abs(f - c) for c in have), -f))
+    found = (await segments(run, [pick], state.threshold))[pick]
+    mark_id = None
+    if found.instances:
+        view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
+            scene_id=state.scene.scene_id, frame=pick, style="marks",
+            marks=[Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances],
+            out=f"{run.job_dir_ref}/views/marks_{pick:05d}.png"), MarksResponse)
+        mark_id = await select_mark(run, pick, view.image, found)
+    if mark_id is None:
+        run.fallback(f"secondary_view_skipped:no_id:{pick}")
+        return SecondaryOut(frames="ste", count=0, seed_frame=pick)
+    seed = await render_target(run, track_of(pick, next(i for i in found.instances if i.id == mark_id)))
+    fwd, bwd = await _expand_from(run, seed, state.options.ste_max_frames // 2, frozenset(have | {pick}))
+    state.secondary = sorted([seed, *fwd.accepted, *bwd.accepted], key=lambda t: t.frame)
+    state.frame_sets["ste"] = [t.frame for t in state.collected]
+    return SecondaryOut(frames="ste", count=len(state.secondary), seed_frame=pick)
+
+
+class MaskSetOut(StrictModel):
+    masks: str = Field(description="Handle of the mask set; pass it to reconstruct_point_cloud.")
+    count: int
+    frames: list[int]
+
+
+async def segment_all_target_object(run: Run, _: NoArgs) -> MaskSetOut:
+    """Masks of the target in every collected frame; the instances are already chosen, so no model call here
+    (the reference schedule re-segments them, as the reference code does)."""
+    state = run.state
+    tracks = state.collected
+    if not tracks:
+        raise ToolUsageError("missing_prerequisite", "call argmax_image_and_seg_id first")
+    if state.reference_schedule:
+        fresh = await segments(run, [t.frame for t in tracks], state.threshold)
+        tracks = [associate(t, t.frame, fresh[t.frame]) or t for t in tracks]
+    masks = [MaskedFrame(frame=t.frame, mask=t.mask) for t in tracks if t.mask]
+    if not masks:
+        raise PipelineFailure("no_target_masks", "no collected frame has a target mask")
+    state.mask_sets["candidates"] = masks
+    return MaskSetOut(masks="candidates", count=len(masks), frames=[m.frame for m in masks])
+
+
+class ReconstructArgs(StrictModel):
+    masks: str = Field(default="candidates", description="'candidates' (preliminary build) or 'final' (after MGE).")
+
+
+class CloudOut(StrictModel):
+    cloud: str = Field(description="Handle of the point cloud; 'prelim' or 'final'.")
+    status: str
+    points: int
+    frames: int
+    centroid: list[float] | None = None
+    extent: list[float] | None = None
+    ply: str | None = None
+
+
+async def reconstruct_point_cloud(run: Run, args: ReconstructArgs) -> CloudOut:
+    state = run.state
+    if args.masks not in state.mask_sets:
+        raise ToolUsageError("unknown_handle", f"no mask set {args.masks!r}; known: {', '.join(state.mask_sets)}")
+    name = "prelim" if args.masks == "candidates" else "final"
+    out_ref = f"{run.job_dir_ref}/{'prelim' if name == 'prelim' else 'target'}.ply"
+    masks = state.mask_sets[args.masks]
+    resp = await _reconstruct(run, masks, out_ref)
+    if resp.status != "ok" and name == "prelim" and state.secondary:
+        run.fallback("preliminary_cloud_empty:reconstruct_from_ste")
+        keep = {t.frame for t in [state.reference, *state.ste] if t is not None}
+        masks = [m for m in masks if m.frame in keep]
+        state.mask_sets["candidates"] = masks
+        resp = await _reconstruct(run, masks, out_ref)
+    if resp.status != "ok" and name == "final" and state.clouds.get("prelim", resp).status == "ok":
+        run.fallback("final_cloud_empty:using_preliminary")
+        resp = state.clouds["prelim"]
+    if resp.status != "ok" or resp.cloud is None:
+        raise PipelineFailure("empty_reconstruction", f"the {name} reconstruction is empty: {resp.reason}")
+    state.clouds[name] = resp
+    return CloudOut(cloud=name, status=resp.status, points=resp.stats.after_dbscan, frames=len(masks),
+                    centroid=resp.stats.centroid, extent=resp.stats.extent, ply=resp.cloud)
+
+
+async def _reconstruct(run: Run, masks: list[MaskedFrame], out: str) -> ReconstructResponse:
+    body = ReconstructRequest(scene_id=run.state.scene.scene_id, frames=masks, out=out)
+    return await run.meter.call("geometry", GEOMETRY_RECONSTRUCT, body, ReconstructResponse)
+
+
+class CentroidArgs(StrictModel):
+    cloud: str = Field(default="prelim", description="Preliminary cloud handle (reconstruct_point_cloud's output).")
+    max_frames: int | None = Field(default=None, ge=0, le=300, description="Cap on new frames (default: 32).")
+
+
+class MgeOut(StrictModel):
+    masks: str
+    count: int = Field(description="New frames found by the geometric expansion.")
+    frames: list[int]
+    tested: int
+
+
+async def centroid_complete(run: Run, args: CentroidArgs) -> MgeOut:
+    state = run.state
+    prelim = state.clouds.get(args.cloud)
+    if prelim is None or "candidates" not in state.mask_sets:
+        raise ToolUsageError("missing_prerequisite", "call reconstruct_point_cloud on 'candidates' first")
+    cap = state.options.mge_max_frames if args.max_frames is None else args.max_frames
+    have = {t.frame for t in state.collected}
+    state.mge = await _geometric_expansion(run, prelim, have, cap) if cap > 0 else []
+    if not state.mge:
+        run.fallback("mge_found_nothing:using_ste_frames")
+    state.mask_sets["final"] = sorted(
+        [*state.mask_sets["candidates"], *(MaskedFrame(frame=t.frame, mask=t.mask) for t in state.mge if t.mask)],
+        key=lambda m: m.frame,
+    )
+    state.frame_sets["mge"] = [t.frame for t in state.mge]
+    return MgeOut(masks="final", count=len(state.mge), frames=[t.frame for t in state.mge],
+                  tested=len([f for f in state.frame_sets.get("coarse", []) if f not in have]))
+
+
+async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[int], cap: int) -> list[Track]:
+    """Visible coarse-filter frames (geometry's visibility test), then point-prompted masks at the prompts."""
+    state = run.state
+    if prelim.status != "ok" or prelim.cloud is None or prelim.stats.centroid is None:
+        run.fallback("mge_skipped:invalid_preliminary_cloud")
+        return []
+    pool = [f for f in state.frame_sets.get("coarse", []) if f not in have]
+    if not pool:
+        return []
+    resp = await run.meter.call("geometry", GEOMETRY_CENTROID, CentroidCompleteRequest(
+        scene_id=state.scene.scene_id, cloud=prelim.cloud, frames=pool, prefer_new=sorted(have),
+        options=VisibilityOptions(max_frames=cap, seed=state.options.seed)), CentroidCompleteResponse)
+    if resp.status != "ok":
+        run.fallback(f"mge_skipped:invalid_centroid:{resp.reason}")
+        return []
+    by_frame = {fv.frame: fv for fv in resp.frames}
+    chosen = [f for f in resp.selected if f not in have and by_frame.get(f) and by_frame[f].prompts][:cap]
+    if not chosen:
+        return []
+    body = SegmentPointsRequest(scene_id=state.scene.scene_id, use_cache=not state.reference_schedule,
+                                prompts=[PointPrompt(frame=f, points=by_frame[f].prompts) for f in chosen])
+    with run.meter.round():
+        out = await run.meter.call("vision", VISION_SEGMENT_POINTS, body, SegmentPointsResponse)
+    return [Track(frame=m.frame, box_xyxy=list(m.box_xyxy or [0, 0, 0, 0]), mask=m.mask, instance_id=-1)
+            for m in out.results if m.mask is not None]
+
+
+class BBoxArgs(StrictModel):
+    cloud: str = Field(default="final", description="Cloud handle: 'final' (after MGE) or 'prelim'.")
+
+
+class BBoxOut(StrictModel):
+    box: list[float] = Field(description="[cx, cy, cz, dx, dy, dz], aligned frame, metres.")
+    num_points: int
+    yaw: float | None = None
+
+
+async def calculate_bbox(run: Run, args: BBoxArgs) -> BBoxOut:
+    state = run.state
+    cloud = state.clouds.get(args.cloud)
+    if cloud is None or cloud.cloud is None:
+        raise ToolUsageError("unknown_handle", f"no cloud {args.cloud!r}; known: {', '.join(state.clouds) or 'none'}")
+    resp = await run.meter.call("geometry", GEOMETRY_BBOX, BBoxRequest(cloud=cloud.cloud), BBoxResponse)
+    if resp.status != "ok" or resp.aabb is None:
+        raise PipelineFailure("empty_reconstruction", f"no box from the cloud: {resp.reason}")
+    state.bbox = resp
+    state.clouds["boxed"] = cloud
+    return BBoxOut(box=[round(v, 4) for v in resp.aabb.as_list()], num_points=resp.num_points,
+                   yaw=resp.obb.yaw if resp.obb else None)
+
+
+__all__ = [
+    "CLIP_MAX",
+    "STE_WINDOW",
+    "calculate_bbox",
+    "centroid_complete",
+    "expand_from_secondary_view",
+    "reconstruct_point_cloud",
+    "segment_all_target_object",
+    "vlm_frame_expansion",
+]

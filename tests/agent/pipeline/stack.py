@@ -1,0 +1,170 @@
+"""The real vision (oracle), geometry and vlm-proxy apps in process, the proxy pointed at the simulated VLM app.
+
+`ToolClients` here post over `httpx.ASGITransport`, so the pipeline is tested against the services' real routes,
+contracts and error envelopes without ports or processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import shutil
+from collections.abc import AsyncIterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import httpx
+from fastapi import FastAPI
+from pydantic import BaseModel
+
+from tab_agent.pipeline.api import JobCancelled, ToolCallError
+from tab_scenes.readers import read_scene
+from tab_scenes.store import save_scene
+from tab_schemas.geometry import AABB
+from tab_schemas.groundtruth import GroundTruth, ReferringQuery
+
+T = TypeVar("T", bound=BaseModel)
+
+
+class AsgiServiceClient:
+    """`ToolServiceClient` over an in-process app; counts calls per path."""
+
+    def __init__(self, name: str, app: FastAPI) -> None:
+        self.name = name
+        self.http = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url=f"http://{name}", timeout=120)
+        self.calls: dict[str, int] = {}
+
+    async def call(self, path: str, body: BaseModel, response: type[T], *, idempotent: bool = True) -> T:
+        self.calls[path] = self.calls.get(path, 0) + 1
+        r = await self.http.post(path, content=body.model_dump_json(), headers={"content-type": "application/json"})
+        if r.status_code >= 400:
+            err = r.json().get("error", {}) if r.headers.get("content-type", "").startswith("application/json") else {}
+            code, message = err.get("code", "http_error"), err.get("message", r.text)
+            raise ToolCallError(self.name, path, r.status_code, code, message)
+        return response.model_validate_json(r.content)
+
+
+@dataclass
+class Clients:
+    vision: AsgiServiceClient
+    geometry: AsgiServiceClient
+    vlm: AsgiServiceClient
+
+
+@dataclass
+class FakeContext:
+    """`JobContext` of a test job: events in a list, cancellation by flag."""
+
+    job_id: str
+    data_root: Path
+    clients: Any
+    events: list[dict[str, Any]] = field(default_factory=list)
+    cancelled: bool = False
+
+    async def emit(self, type: str, *, stage: str | None = None, message: str | None = None,
+                   data: dict[str, Any] | None = None) -> None:
+        self.events.append({"type": type, "stage": stage, "message": message, "data": data or {}})
+
+    async def set_stage(self, stage: str, progress: float) -> None:
+        self.events.append({"type": "stage", "stage": stage, "progress": progress})
+
+    async def check_cancelled(self) -> None:
+        if self.cancelled:
+            raise JobCancelled(self.job_id)
+
+
+@contextlib.asynccontextmanager
+async def service_stack(root: Path, *, vision: dict[str, Any] | None = None,
+                        simvlm: dict[str, Any] | None = None) -> AsyncIterator[Clients]:
+    """Start the three services (lifespans run) over `root`; `vision`/`simvlm` override their settings."""
+    from tab_geometry.config import Settings as GeometrySettings
+    from tab_geometry.main import create_app as geometry_app
+    from tab_sim.vlm.app import create_app as sim_app
+    from tab_sim.vlm.config import SimVLMSettings
+    from tab_vision.config import Settings as VisionSettings
+    from tab_vision.main import create_app as vision_app
+    from tab_vlm.backends.openai import OpenAIBackend
+    from tab_vlm.config import Settings as VLMSettings
+    from tab_vlm.main import create_app as vlm_app
+
+    if vision:
+        shutil.rmtree(root / "cache" / "vision", ignore_errors=True)  # its key does not hold the oracle's settings
+    sim = sim_app(SimVLMSettings(data_dir=root, **(simvlm or {})))
+    apps = {
+        "vision": vision_app(VisionSettings(TAB_DATA_DIR=root, backends=["oracle"], warmup=False, max_concurrency=64,
+                                            **(vision or {}))),
+        "geometry": geometry_app(GeometrySettings(TAB_DATA_DIR=root)),
+        "vlm": vlm_app(VLMSettings(TAB_DATA_DIR=root, base_url="http://simvlm/v1", model="simulated-vlm"),
+                       backend_factory=lambda s: OpenAIBackend(s, transport=httpx.ASGITransport(app=sim))),
+    }
+    async with contextlib.AsyncExitStack() as stack:
+        for app in apps.values():
+            await stack.enter_async_context(app.router.lifespan_context(app))
+        clients = Clients(**{name: AsgiServiceClient(name, app) for name, app in apps.items()})
+        try:
+            yield clients
+        finally:
+            for c in (clients.vision, clients.geometry, clients.vlm):
+                await c.http.aclose()
+            if vision:
+                shutil.rmtree(root / "cache" / "vision", ignore_errors=True)
+
+
+def crafted_queries(gt: GroundTruth) -> list[ReferringQuery]:
+    """Referring expressions for every non-structural object that a colour (or colour + size) singles out."""
+    structural = ("floor", "wall", "ceiling", "door", "window")
+    things = [o for o in gt.objects if not o.structural and o.label not in structural]
+    out: list[ReferringQuery] = []
+    for obj in things:
+        same = [o for o in things if o.label == obj.label]
+        color, size = obj.attributes.get("color", ""), obj.attributes.get("size", "")
+        if len(same) == 1:
+            words, attrs = [obj.label], []
+        elif sum(o.attributes.get("color") == color for o in same) == 1:
+            words, attrs = [color, obj.label], [color]
+        elif sum((o.attributes.get("color"), o.attributes.get("size")) == (color, size) for o in same) == 1:
+            words, attrs = [size, color, obj.label], [size, color]
+        else:
+            continue
+        out.append(ReferringQuery(
+            scene_id=gt.scene_id, object_id=obj.id, object_name=obj.label, ann_id=str(obj.id),
+            description=f"the {' '.join(words)} in the room", unique=len(same) == 1,
+            easy_or_hard="hard" if len(same) > 2 else "easy", dep_or_indep="indep",
+            target_class=" ".join(words), attributes=attrs, scene_feature=f"A room with a {obj.label}."))
+    return out
+
+
+def make_scene(root: Path, scene_id: str, *, seed: int, frames: int, cache: Path | None = None,
+               noisy: bool = False) -> list[ReferringQuery]:
+    """Generate (or copy from `cache`), write crafted queries when the generator wrote none, register it."""
+    from tab_sim.generate import generate_scene
+    from tab_sim.sensor import SensorConfig
+
+    folder = root / "scenes" / scene_id
+    if cache is not None and (cache / scene_id / "gt").is_dir():
+        shutil.copytree(cache / scene_id, folder)
+    else:
+        sensor = SensorConfig() if noisy else SensorConfig.clean()
+        generate_scene(root / "scenes", scene_id, seed=seed, num_frames=frames, sensor=sensor)
+        if cache is not None:
+            shutil.copytree(folder, cache / scene_id, dirs_exist_ok=True)
+    gt_dir = folder / "gt"
+    queries = [ReferringQuery.model_validate(q) for q in json.loads((gt_dir / "queries.json").read_text())]
+    if not queries:
+        queries = crafted_queries(GroundTruth.model_validate_json((gt_dir / "objects.json").read_text()))
+        (gt_dir / "queries.json").write_text(json.dumps([q.model_dump() for q in queries]))
+    save_scene(root, read_scene(root, f"scenes/{scene_id}", ground_truth=f"scenes/{scene_id}/gt"))
+    return queries
+
+
+def iou(box: AABB, gt_center: list[float], gt_size: list[float]) -> float:
+    lo = [c - s / 2 for c, s in zip(box.center, box.size, strict=True)]
+    hi = [c + s / 2 for c, s in zip(box.center, box.size, strict=True)]
+    glo = [c - s / 2 for c, s in zip(gt_center, gt_size, strict=True)]
+    ghi = [c + s / 2 for c, s in zip(gt_center, gt_size, strict=True)]
+    inter = 1.0
+    for a, b, c, d in zip(lo, hi, glo, ghi, strict=True):
+        inter *= max(0.0, min(b, d) - max(a, c))
+    vol = box.size[0] * box.size[1] * box.size[2] + gt_size[0] * gt_size[1] * gt_size[2] - inter
+    return inter / vol if vol > 0 else 0.0

@@ -1,0 +1,146 @@
+"""The pipeline over the real services (oracle vision, geometry, vlm-proxy -> simulated VLM), in process."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
+from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
+from tab_schemas.groundtruth import GroundTruth, ReferringQuery
+from tests.agent.pipeline.stack import FakeContext, iou, make_scene, service_stack
+
+
+@dataclass
+class Scenes:
+    root: Path
+    queries: dict[str, list[ReferringQuery]]
+
+    def gt(self, scene_id: str) -> GroundTruth:
+        return GroundTruth.model_validate_json((self.root / "scenes" / scene_id / "gt" / "objects.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def scenes(tmp_path_factory: pytest.TempPathFactory) -> Scenes:
+    root = tmp_path_factory.mktemp("pipeline_data")
+    queries = {sid: make_scene(root, sid, seed=seed, frames=30) for sid, seed in (("synthA", 3), ("synthB", 11))}
+    return Scenes(root, queries)
+
+
+async def _ground(clients: object, root: Path, scene: str, query: str, job: str, **opts: object) -> GroundResult:
+    ctx = FakeContext(job_id=job, data_root=root, clients=clients)
+    return await run_grounding(GroundRequest(scene_id=scene, query=query, options=GroundOptions(**opts)), ctx)
+
+
+def _iou(scenes: Scenes, scene: str, q: ReferringQuery, r: GroundResult) -> float:
+    obj = next(o for o in scenes.gt(scene).objects if o.id == q.object_id)
+    return iou(r.aabb, obj.center, obj.size)
+
+
+@pytest.mark.slow
+async def test_skill_planner_grounds_most_queries_and_react_gives_the_same_boxes(scenes: Scenes) -> None:
+    jobs = [(sid, q) for sid, qs in scenes.queries.items() for q in qs][:40]
+    assert len(jobs) >= 30 and any(q.unique for _, q in jobs) and any(not q.unique for _, q in jobs)
+    async with service_stack(scenes.root) as clients:
+        results = [await _ground(clients, scenes.root, sid, q.description, f"s{i}") for i, (sid, q) in enumerate(jobs)]
+        hits = [_iou(scenes, sid, q, r) >= 0.5 for (sid, q), r in zip(jobs, results, strict=True)]
+        assert sum(hits) >= 0.9 * len(jobs)
+        for i, ((sid, q), skill) in enumerate(list(zip(jobs, results, strict=True))[:6]):
+            react = await _ground(clients, scenes.root, sid, q.description, f"r{i}", planner="react")
+            assert react.aabb == skill.aabb
+            assert react.stages_run == skill.stages_run
+    for r in results:
+        assert r.accounting.vlm.model_calls <= 80
+
+
+async def test_react_survives_malformed_replies(scenes: Scenes, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("TAB_SIMVLM_PLANNER_ERROR_RATE", "0.25")
+    q = scenes.queries["synthA"][0]
+    async with service_stack(scenes.root) as clients:
+        skill = await _ground(clients, scenes.root, "synthA", q.description, "sk")
+        react = await _ground(clients, scenes.root, "synthA", q.description, "rk", planner="react", max_steps=30)
+    trace = json.loads((scenes.root / "jobs" / "rk" / "trace.json").read_text())
+    assert any(s["tool"] is None and s["error"] for s in trace["steps"])
+    assert react.aabb == skill.aabb
+
+
+ABLATIONS = {
+    "a": ({"ste": False, "mge": False}, {"vlm_frame_expansion": False, "centroid_complete": False}),
+    "b": ({"ste": False, "mge": True}, {"vlm_frame_expansion": False, "centroid_complete": True}),
+    "c": ({"ste": True, "mge": False}, {"vlm_frame_expansion": True, "centroid_complete": False}),
+    "d": ({}, {"vlm_frame_expansion": True, "centroid_complete": True}),
+}
+
+
+async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is_best(scenes: Scenes) -> None:
+    qs = [q for q in scenes.queries["synthB"]][:6]
+    means: dict[str, float] = {}
+    base = ["query_parse", "read_image_files", "object_filter", "vlm_filter", "vlm_score", "argmax_image_and_seg_id",
+            "segment_target_in_reference", "segment_all_target_object", "reconstruct_point_cloud", "calculate_bbox"]
+    async with service_stack(scenes.root, vision={"oracle_spill_px": 6, "oracle_mask_px": 3}) as clients:
+        for row, (opts, expect) in ABLATIONS.items():
+            ious = []
+            for i, q in enumerate(qs):
+                r = await _ground(clients, scenes.root, "synthB", q.description, f"ab{row}{i}", **opts)
+                for stage, present in expect.items():
+                    assert (stage in r.stages_run) is present
+                assert set(r.stages_run) - set(expect) == set(base)
+                if row == "a":
+                    assert r.ste_frames == [r.reference_frame] and r.mge_frames == []
+                ious.append(_iou(scenes, "synthB", q, r))
+            means[row] = sum(ious) / len(ious)
+    assert all(means["d"] > means[row] for row in "abc"), means
+
+
+async def test_threshold_is_lowered_and_kept(scenes: Scenes) -> None:
+    q = scenes.queries["synthA"][0]
+    async with service_stack(scenes.root, vision={"oracle_score": 0.35}) as clients:
+        r = await _ground(clients, scenes.root, "synthA", q.description, "thr")
+    assert r.threshold_used == 0.3
+    assert r.fallbacks[:2] == ["coarse_threshold_lowered:0.5->0.4", "coarse_threshold_lowered:0.4->0.3"]
+    trace = json.loads((scenes.root / "jobs" / "thr" / "trace.json").read_text())
+    assert [s["args"].get("threshold") for s in trace["steps"] if s["tool"] == "object_filter"] == [0.5, 0.4, 0.3]
+
+
+async def test_no_target_anywhere_fails_with_a_reason_code(scenes: Scenes) -> None:
+    async with service_stack(scenes.root, vision={"oracle_score": 0.1}) as clients:
+        with pytest.raises(PipelineFailure) as err:
+            await _ground(clients, scenes.root, "synthA", scenes.queries["synthA"][0].description, "none")
+    assert err.value.code == "no_target_frames"
+
+
+async def test_mge_finding_nothing_falls_back_to_ste_frames(scenes: Scenes) -> None:
+    q = scenes.queries["synthA"][0]
+    async with service_stack(scenes.root) as clients:
+        r = await _ground(clients, scenes.root, "synthA", q.description, "mge0", mge_max_frames=0)
+    assert "mge_found_nothing:using_ste_frames" in r.fallbacks and r.mge_frames == []
+
+
+async def test_result_artifacts_and_accounting(scenes: Scenes) -> None:
+    q = scenes.queries["synthA"][0]
+    async with service_stack(scenes.root) as clients:
+        r = await _ground(clients, scenes.root, "synthA", q.description, "art")
+    for key in ("trace", "result", "target_ply", "reference_view", "box_views", "masks"):
+        assert (scenes.root / r.artifacts[key]).is_file(), key
+    acc = r.accounting
+    assert acc.vlm.model_calls == sum(v for k, v in acc.by_kind.items() if k.startswith("vlm."))
+    assert acc.critical_path_rounds < acc.vlm.model_calls
+    assert set(r.timings) >= {"coarse_filter", "ste", "mge", "reconstruct"}
+
+
+async def test_cancel_stops_model_calls(scenes: Scenes) -> None:
+    q = scenes.queries["synthA"][0]
+    async with service_stack(scenes.root) as clients:
+        ctx = FakeContext(job_id="cancel", data_root=scenes.root, clients=clients)
+        task = asyncio.create_task(run_grounding(GroundRequest(scene_id="synthA", query=q.description), ctx))
+        while not any(e.get("stage") == "fine_filter" for e in ctx.events):
+            await asyncio.sleep(0.01)
+        ctx.cancelled = True
+        calls_at_cancel = sum(clients.vlm.calls.values()) + sum(clients.vision.calls.values())
+        with pytest.raises(JobCancelled):
+            await asyncio.wait_for(task, 5)
+    assert sum(clients.vlm.calls.values()) + sum(clients.vision.calls.values()) <= calls_at_cancel + 1

@@ -1,0 +1,95 @@
+"""Unit tests of the pure parts: STE speculation equals the sequential rule, reply parsing, registry, policy."""
+
+from __future__ import annotations
+
+import json
+import random
+
+import pytest
+
+from tab_agent.pipeline.react_parse import ReplyError, Terminal, ToolCall, parse_reply
+from tab_agent.pipeline.registry import ToolUsageError
+from tab_agent.pipeline.ste import expand_direction
+from tab_agent.pipeline.toolset import default_registry
+from tab_sim.vlm.react_policy import PolicySettings, next_reply
+
+
+def _world(seed: int) -> tuple[set[int], set[tuple[int, int]]]:
+    rng = random.Random(seed)
+    return {f for f in range(40) if rng.random() > 0.1}, {(f, n) for f in range(40) for n in range(40)
+                                                          if rng.random() > 0.08}
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("window", [2, 3, 5])
+async def test_speculative_windows_collect_what_the_sequential_rule_collects(seed: int, window: int) -> None:
+    has_instance, yes = _world(seed)
+
+    async def prepare(prev: int, span: list[int]) -> list[int]:
+        out = []
+        for f in span:
+            if f not in has_instance:
+                break
+            out.append(f)
+        return out
+
+    async def verify(clip: list[int], cands: list[int]) -> list[bool]:
+        return [(c, len(clip) + k) in yes for k, c in enumerate(cands)]
+
+    ahead = list(range(1, 40))
+    seq = await expand_direction(0, ahead, [0], budget=16, window=1, prepare=prepare, verify=verify)
+    spec = await expand_direction(0, ahead, [0], budget=16, window=window, prepare=prepare, verify=verify)
+    assert spec.accepted == seq.accepted
+    assert spec.stop == seq.stop
+    assert len(spec.accepted) <= 16
+    assert spec.verified - seq.verified <= window - 1
+
+
+async def test_expansion_never_collects_a_frame_twice() -> None:
+    async def prepare(prev: int, span: list[int]) -> list[int]:
+        return list(span)
+
+    async def verify(clip: list[int], cands: list[int]) -> list[bool]:
+        return [True] * len(cands)
+
+    out = await expand_direction(10, [11, 12, 13, 14], [10], budget=8, window=3, prepare=prepare, verify=verify,
+                                 collected=frozenset({13}))
+    assert out.accepted == [11, 12] and out.stop == "already_collected"
+
+
+def test_reply_parsing_turns_model_faults_into_errors() -> None:
+    assert isinstance(parse_reply("Thought: hmm"), ReplyError)
+    bad = parse_reply("Thought: x\nAction: object_filter({threshold: 0.5})")
+    assert isinstance(bad, ReplyError) and bad.code == "invalid_json"
+    call = parse_reply('Thought: go\nAction: object_filter({"threshold": 0.4})\nObservation: fake')
+    assert isinstance(call, ToolCall) and call.name == "object_filter" and call.args == {"threshold": 0.4}
+    fin = parse_reply("Thought: done\nAction: Finish[The box is [1, 2, 3, 4, 5, 6].]")
+    assert isinstance(fin, Terminal) and fin.kind == "Finish"
+
+
+def test_registry_lists_the_paper_tools_with_json_schemas_and_refuses_unknown_ones() -> None:
+    reg = default_registry()
+    assert reg.names[:3] == ["query_parse", "read_image_files", "object_filter"]
+    assert "calculate_bbox" in reg.names and "centroid_complete" in reg.names
+    described = json.loads(json.dumps(reg.describe()))
+    assert all(d["parameters"]["type"] == "object" and d["description"] for d in described)
+    with pytest.raises(ToolUsageError) as err:
+        reg.get("filter_by_mask")
+    assert err.value.code == "unknown_tool"
+    with pytest.raises(ToolUsageError) as err:
+        reg.get("object_filter").parse_args({"threshold": "high"})
+    assert err.value.code == "invalid_arguments"
+
+
+def test_policy_retries_lower_threshold_then_aborts() -> None:
+    msgs = [{"role": "system", "content": "sys"},
+            {"role": "user", "content": 'The query is: x\nSettings: {"ste": true, "mge": true, '
+                                        '"secondary_view": false, "threshold_ladder": [0.5, 0.4]}'}]
+    for action, obs in [("query_parse({})", {"ok": True}), ("read_image_files({})", {"ok": True, "count": 3}),
+                        ('object_filter({"threshold": 0.5})', {"ok": True, "count": 0, "threshold": 0.5})]:
+        msgs += [{"role": "assistant", "content": f"Thought: t\nAction: {action}"},
+                 {"role": "user", "content": "Observation: " + json.dumps(obs)}]
+    assert next_reply(msgs, None, PolicySettings()).endswith('object_filter({"threshold": 0.4})')
+    msgs += [{"role": "assistant", "content": 'Thought: t\nAction: object_filter({"threshold": 0.4})'},
+             {"role": "user", "content": "Observation: " + json.dumps({"ok": True, "count": 0, "threshold": 0.4})}]
+    assert "Abort[no_target_frames" in next_reply(msgs, None, PolicySettings())
