@@ -39,6 +39,12 @@ class FrameRecord(StrictModel):
     pose_c2w: Matrix4 | None = Field(description="Camera-to-world 4x4 (depth camera), raw world frame.")
     valid: bool = True
     invalid_reason: str | None = None
+    color_intrinsics: Intrinsics | None = Field(
+        default=None, description="This frame's own colour intrinsics (manifest scans); None means the scene's."
+    )
+    depth_intrinsics: Intrinsics | None = Field(
+        default=None, description="This frame's own depth intrinsics (manifest scans); None means the scene's."
+    )
 
 
 class Bounds3D(StrictModel):
@@ -61,7 +67,7 @@ class SceneModel(StrictModel):
         default=None, description="Colour-camera to depth-camera extrinsics; None means identity (registered)."
     )
     axis_alignment: Matrix4 = Field(description="Raw world to aligned frame.")
-    bounds: Bounds3D | None = Field(default=None, description="Camera-centre bounds plus a margin, aligned frame.")
+    bounds: Bounds3D | None = Field(default=None, description="Bounds of camera centres and sampled depth points plus a margin, aligned frame.")
     frames: list[FrameRecord]
     ground_truth: ArtifactRef | None = Field(
         default=None, description="Folder of ground truth (objects.json, instances/NNNNN.png) if the scan has one."

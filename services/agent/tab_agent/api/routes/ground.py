@@ -1,0 +1,36 @@
+"""POST /v1/ground: submit a grounding job."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Header
+
+from tab_agent.api.deps import DataRootDep, JobStoreDep, QueueDep, SettingsDep
+from tab_agent.jobs import service
+from tab_agent.scenes import get_scene
+from tab_common.errors import ERROR_RESPONSES
+from tab_schemas.agent import GroundAccepted, GroundRequest
+
+router = APIRouter(prefix="/v1", tags=["ground"], responses=ERROR_RESPONSES)
+
+IdempotencyKey = Annotated[
+    str | None,
+    Header(alias="Idempotency-Key", min_length=1, max_length=200, description="Retried POSTs return the same job."),
+]
+
+
+@router.post("/ground", status_code=202, response_model=GroundAccepted)
+async def ground(
+    body: GroundRequest, store: JobStoreDep, queue: QueueDep, settings: SettingsDep, data_root: DataRootDep,
+    idempotency_key: IdempotencyKey = None,
+) -> GroundAccepted:
+    """Ground a sentence in a registered scene; poll `status_url` or follow `events_url`."""
+    get_scene(data_root, body.scene_id)
+    job = await service.submit(
+        store=store, queue=queue, settings=settings, request=body, idempotency_key=idempotency_key
+    )
+    return GroundAccepted(
+        job_id=job.job_id, status=job.status, status_url=f"/v1/jobs/{job.job_id}",
+        events_url=f"/v1/jobs/{job.job_id}/events",
+    )

@@ -1,0 +1,1 @@
+"""Grounding jobs on Redis: key names, the state machine, the store and the saq queue."""

@@ -1,0 +1,45 @@
+"""Every Redis key the agent uses, built here and nowhere else (saq owns its own `saq:*` keys)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tab_schemas.agent import JobStatus
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key builders under one deployment prefix, e.g. `tab:job:<id>`."""
+
+    prefix: str = "tab"
+
+    def job(self, job_id: str) -> str:
+        """Hash of the job's public state (JobPublic fields, JSON values)."""
+        return f"{self.prefix}:job:{job_id}"
+
+    def events(self, job_id: str) -> str:
+        """Stream of the job's events (SSE)."""
+        return f"{self.prefix}:events:{job_id}"
+
+    def cancel(self, job_id: str) -> str:
+        """Flag set by DELETE on a running job, read by the worker."""
+        return f"{self.prefix}:cancel:{job_id}"
+
+    def idempotency(self, key: str) -> str:
+        """Idempotency-Key record: the job it created and the request fingerprint."""
+        return f"{self.prefix}:idem:{key}"
+
+    def job_index(self) -> str:
+        """Sorted set of all job ids, scored by a creation sequence number."""
+        return f"{self.prefix}:jobs"
+
+    def status_index(self, status: JobStatus) -> str:
+        """Sorted set of the job ids currently in `status`, same scores as `job_index`."""
+        return f"{self.prefix}:jobs:{status.value}"
+
+    def sequence(self) -> str:
+        """Counter giving each job a unique, increasing index score (stable pagination)."""
+        return f"{self.prefix}:jobs:seq"
+
+
+__all__ = ["Keys"]

@@ -1,0 +1,91 @@
+"""Submitting and cancelling jobs: the logic behind POST /v1/ground and DELETE /v1/jobs/{id}."""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import uuid
+from datetime import UTC, datetime
+
+from tab_agent.config import Settings
+from tab_agent.jobs import queue as jobqueue
+from tab_agent.jobs.queue import GroundingQueue
+from tab_agent.jobs.states import IllegalTransition
+from tab_agent.jobs.store import JobNotFound, JobStore
+from tab_agent.jobs.translog import log_transition
+from tab_common.errors import ServiceError
+from tab_schemas.agent import GroundRequest, JobPublic, JobStatus
+
+log = logging.getLogger(__name__)
+
+
+class IdempotencyConflict(ServiceError):
+    status_code = 409
+    code = "idempotency_conflict"
+
+
+class JobFinished(ServiceError):
+    status_code = 409
+    code = "job_finished"
+
+
+def fingerprint(request: GroundRequest) -> str:
+    """Hash of the normalised request: a retried POST with the same meaning matches, defaults included."""
+    return hashlib.sha256(request.model_dump_json().encode()).hexdigest()
+
+
+async def submit(
+    *, store: JobStore, queue: GroundingQueue, settings: Settings, request: GroundRequest,
+    idempotency_key: str | None,
+) -> JobPublic:
+    """Create and enqueue a job, or return the one an earlier POST with the same Idempotency-Key created."""
+    job_id = uuid.uuid4().hex
+    if idempotency_key:
+        existing = await store.claim_idempotency(idempotency_key, job_id, fingerprint(request))
+        if existing is not None:
+            other_id, other_print = existing
+            if other_print != fingerprint(request):
+                raise IdempotencyConflict(
+                    "this Idempotency-Key was used with a different request body",
+                    details={"job_id": other_id},
+                )
+            try:
+                return await store.get(other_id)
+            except JobNotFound:
+                log.info("idempotent replay of job %s, not stored yet", other_id)
+                return _new_job(other_id, request)
+    job = _new_job(job_id, request)
+    await store.create(job)
+    await jobqueue.enqueue(queue, settings, job_id)
+    log_transition(job_id, JobStatus.queued, attempt=0)
+    return job
+
+
+def _new_job(job_id: str, request: GroundRequest) -> JobPublic:
+    return JobPublic(
+        job_id=job_id, scene_id=request.scene_id, query=request.query, options=request.options,
+        status=JobStatus.queued, created_at=datetime.now(UTC),
+    )
+
+
+async def cancel(*, store: JobStore, queue: GroundingQueue, job_id: str) -> JobPublic:
+    """Queued: cancelled at once. Running: flag the worker (it stops at its next check). Finished: 409."""
+    job = await store.get(job_id)
+    if job.status == JobStatus.queued:
+        try:
+            job = await store.transition(
+                job_id, JobStatus.cancelled, expect=frozenset({JobStatus.queued}), message="cancelled while queued"
+            )
+            await jobqueue.abort(queue, job_id, "cancelled")
+            log_transition(job_id, JobStatus.cancelled, attempt=job.attempts, reason="cancelled while queued")
+            return job
+        except IllegalTransition:
+            job = await store.get(job_id)
+    if job.status == JobStatus.running:
+        await store.request_cancel(job_id)
+        await store.emit(job_id, "status", message="cancellation requested", data={"status": "running"})
+        return job
+    raise JobFinished(f"job {job_id} already {job.status.value}", details={"status": job.status.value})
+
+
+__all__ = ["IdempotencyConflict", "JobFinished", "cancel", "fingerprint", "submit"]

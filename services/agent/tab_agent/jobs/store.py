@@ -1,0 +1,220 @@
+"""All Redis access of the agent: job state hashes, event streams, cancel flags, idempotency records.
+
+A job's state is one hash whose fields are the `JobPublic` fields, each JSON-encoded (never pickle), so other
+processes and people with `redis-cli` can read it. Status changes go through `transition`, an optimistic
+WATCH/MULTI transaction that refuses illegal moves and appends the status event in the same transaction.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from datetime import UTC, datetime
+from typing import Any
+
+from redis.asyncio import Redis
+from redis.exceptions import WatchError
+
+from tab_agent.jobs.keys import Keys
+from tab_agent.jobs.states import IllegalTransition, check_transition, is_terminal
+from tab_schemas.agent import JobEvent, JobPublic, JobStatus
+
+log = logging.getLogger(__name__)
+
+
+class JobNotFound(LookupError):
+    """No job with this id (never created, or expired)."""
+
+    def __init__(self, job_id: str) -> None:
+        super().__init__(f"job not found: {job_id}")
+        self.job_id = job_id
+
+
+def _now() -> datetime:
+    return datetime.now(UTC)
+
+
+def _encode(job: JobPublic, fields: set[str] | None = None) -> dict[str, str]:
+    dumped = job.model_dump(mode="json")
+    return {k: json.dumps(v) for k, v in dumped.items() if fields is None or k in fields}
+
+
+def _decode(raw: dict[str, str]) -> JobPublic:
+    return JobPublic.model_validate({k: json.loads(v) for k, v in raw.items()})
+
+
+class JobStore:
+    """Typed access to the agent's Redis keys; routes and the worker never touch Redis themselves."""
+
+    def __init__(
+        self, redis: Redis, keys: Keys, *, events_ttl_s: int, job_ttl_s: int, idempotency_ttl_s: int
+    ) -> None:
+        self.redis = redis
+        self.keys = keys
+        self.events_ttl_s = events_ttl_s
+        self.job_ttl_s = job_ttl_s
+        self.idempotency_ttl_s = idempotency_ttl_s
+
+    @classmethod
+    def from_url(cls, url: str, keys: Keys, **ttls: int) -> JobStore:
+        return cls(Redis.from_url(url, decode_responses=True), keys, **ttls)
+
+    async def close(self) -> None:
+        await self.redis.aclose()
+
+    async def ping(self) -> bool:
+        return bool(await self.redis.ping())
+
+    async def create(self, job: JobPublic) -> None:
+        """Store a new queued job, index it and emit its first status event."""
+        seq = await self.redis.incr(self.keys.sequence())
+        key = self.keys.job(job.job_id)
+        async with self.redis.pipeline(transaction=True) as pipe:
+            pipe.hset(key, mapping=_encode(job))
+            pipe.expire(key, self.job_ttl_s)
+            pipe.zadd(self.keys.job_index(), {job.job_id: seq})
+            pipe.zadd(self.keys.status_index(job.status), {job.job_id: seq})
+            self._xadd(pipe, job.job_id, _status_event(job.status, None))
+            await pipe.execute()
+
+    async def get(self, job_id: str) -> JobPublic:
+        raw = await self.redis.hgetall(self.keys.job(job_id))
+        if not raw:
+            raise JobNotFound(job_id)
+        return _decode(raw)
+
+    async def list(
+        self, *, status: JobStatus | None, cursor: float | None, limit: int
+    ) -> tuple[list[JobPublic], float | None]:
+        """Newest first; `cursor` is the index score of the last job of the previous page."""
+        index = self.keys.status_index(status) if status else self.keys.job_index()
+        upper = f"({cursor}" if cursor is not None else "+inf"
+        rows = await self.redis.zrevrangebyscore(index, upper, "-inf", start=0, num=limit + 1, withscores=True)
+        jobs: list[JobPublic] = []
+        stale: list[str] = []
+        for job_id, _ in rows[:limit]:
+            try:
+                jobs.append(await self.get(job_id))
+            except JobNotFound:
+                stale.append(job_id)
+        if stale:
+            await self.redis.zrem(index, *stale)
+        next_cursor = rows[limit - 1][1] if len(rows) > limit else None
+        return jobs, next_cursor
+
+    async def transition(
+        self,
+        job_id: str,
+        target: JobStatus,
+        *,
+        expect: frozenset[JobStatus] | None = None,
+        message: str | None = None,
+        data: dict[str, Any] | None = None,
+        **fields: Any,
+    ) -> JobPublic:
+        """Move the job to `target` (refusing illegal moves), set `fields`, and emit the status event atomically.
+
+        `expect` narrows the legal source states further (e.g. cancel only from queued). Raises
+        `JobNotFound`, or `IllegalTransition` from the state machine.
+        """
+        key = self.keys.job(job_id)
+        async with self.redis.pipeline(transaction=True) as pipe:
+            while True:
+                try:
+                    await pipe.watch(key)
+                    raw = await pipe.hgetall(key)
+                    if not raw:
+                        raise JobNotFound(job_id)
+                    current = _decode(raw)
+                    if expect is not None and current.status not in expect:
+                        raise IllegalTransition(job_id, current.status, target)
+                    check_transition(job_id, current.status, target)
+                    updates = {"status": target, **fields}
+                    if is_terminal(target):
+                        updates.setdefault("finished_at", _now())
+                    updated = current.model_copy(update=updates)
+                    JobPublic.model_validate(updated.model_dump())
+                    score = await pipe.zscore(self.keys.job_index(), job_id)
+                    pipe.multi()
+                    pipe.hset(key, mapping=_encode(updated, set(updates)))
+                    pipe.expire(key, self.job_ttl_s)
+                    pipe.zrem(self.keys.status_index(current.status), job_id)
+                    if score is not None:
+                        pipe.zadd(self.keys.status_index(target), {job_id: score})
+                    event = _status_event(target, message, {**(data or {}), "attempts": updated.attempts})
+                    self._xadd(pipe, job_id, event)
+                    await pipe.execute()
+                    return updated
+                except WatchError:
+                    continue
+
+    async def update(self, job_id: str, **fields: Any) -> None:
+        """Set non-status fields (stage, progress, timings, accounting) of an existing job."""
+        if "status" in fields:
+            raise ValueError("status changes go through transition()")
+        current = await self.get(job_id)
+        updated = current.model_copy(update=fields)
+        JobPublic.model_validate(updated.model_dump())
+        await self.redis.hset(self.keys.job(job_id), mapping=_encode(updated, set(fields)))
+
+    async def emit(
+        self,
+        job_id: str,
+        type: str,
+        *,
+        stage: str | None = None,
+        message: str | None = None,
+        data: dict[str, Any] | None = None,
+    ) -> str:
+        """Append one event to the job's stream; returns its stream id."""
+        event = {"type": type, "ts": _now().isoformat(), "stage": stage, "message": message, "data": data or {}}
+        async with self.redis.pipeline(transaction=True) as pipe:
+            self._xadd(pipe, job_id, event)
+            event_id, _ = await pipe.execute()
+        return str(event_id)
+
+    async def read_events(self, job_id: str, *, after: str | None, block_ms: int | None) -> list[JobEvent]:
+        """Events after stream id `after` (all when None); blocks up to `block_ms` when none is there yet."""
+        stream = self.keys.events(job_id)
+        if block_ms is None:
+            rows = await self.redis.xrange(stream, min=f"({after}" if after else "-", max="+")
+        else:
+            answer = await self.redis.xread({stream: after or "0-0"}, block=block_ms)
+            rows = answer[0][1] if answer else []
+        return [JobEvent.model_validate({"id": rid, **json.loads(fields["event"])}) for rid, fields in rows]
+
+    async def request_cancel(self, job_id: str) -> None:
+        await self.redis.set(self.keys.cancel(job_id), "1", ex=self.job_ttl_s)
+
+    async def cancel_requested(self, job_id: str) -> bool:
+        return bool(await self.redis.exists(self.keys.cancel(job_id)))
+
+    async def claim_idempotency(self, key: str, job_id: str, fingerprint: str) -> tuple[str, str] | None:
+        """Bind `key` to (job_id, fingerprint) unless already bound; returns the existing binding if any."""
+        record = json.dumps({"job_id": job_id, "fingerprint": fingerprint})
+        name = self.keys.idempotency(key)
+        if await self.redis.set(name, record, nx=True, ex=self.idempotency_ttl_s):
+            return None
+        existing = await self.redis.get(name)
+        if existing is None:
+            return await self.claim_idempotency(key, job_id, fingerprint)
+        parsed = json.loads(existing)
+        return str(parsed["job_id"]), str(parsed["fingerprint"])
+
+    def _xadd(self, pipe: Any, job_id: str, event: dict[str, Any]) -> None:
+        stream = self.keys.events(job_id)
+        pipe.xadd(stream, {"event": json.dumps(event)})
+        pipe.expire(stream, self.events_ttl_s)
+
+
+def _status_event(status: JobStatus, message: str | None, data: dict[str, Any] | None = None) -> dict[str, Any]:
+    body = {"status": status.value, "terminal": is_terminal(status), **(data or {})}
+    return {"type": "status", "ts": _now().isoformat(), "stage": None, "message": message, "data": body}
+
+
+def is_terminal_event(event: JobEvent) -> bool:
+    """The last event of a job's stream: a status event into a terminal state."""
+    return event.type == "status" and bool(event.data.get("terminal"))
+
+
+__all__ = ["JobNotFound", "JobStore", "is_terminal_event"]

@@ -1,0 +1,77 @@
+"""Assemble the agent-worker: Redis, the saq worker and its hooks, the tool clients and the pipeline."""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from saq import Worker
+from tenacity import AsyncRetrying, before_sleep_log, stop_after_delay, wait_exponential
+
+from tab_agent.clients.tools import ToolClientPool
+from tab_agent.config import Settings
+from tab_agent.jobs.keys import Keys
+from tab_agent.jobs.queue import JOB_FUNCTION, GroundingQueue, make_queue
+from tab_agent.jobs.store import JobStore
+from tab_agent.worker.runner import Pipeline, WorkerState, load_pipeline, run_job
+
+log = logging.getLogger(__name__)
+
+
+def make_store(settings: Settings) -> JobStore:
+    return JobStore.from_url(
+        settings.redis_url, Keys(settings.key_prefix), events_ttl_s=settings.events_ttl_s,
+        job_ttl_s=settings.job_ttl_s, idempotency_ttl_s=settings.idempotency_ttl_s,
+    )
+
+
+async def wait_for_redis(store: JobStore, timeout_s: float = 60.0) -> None:
+    """Block until Redis answers, logging each failed try (compose starts services in any order)."""
+    async for attempt in AsyncRetrying(
+        stop=stop_after_delay(timeout_s), wait=wait_exponential(min=0.1, max=2.0), reraise=True,
+        before_sleep=before_sleep_log(log, logging.WARNING),
+    ):
+        with attempt:
+            await store.ping()
+
+
+def build_worker(settings: Settings, pipeline: Pipeline | None = None) -> tuple[Worker[Any], GroundingQueue]:
+    """A saq worker whose context carries a `WorkerState` under "tab"; the caller connects and starts it."""
+    store = make_store(settings)
+    queue = make_queue(settings, store)
+    chosen = pipeline or load_pipeline(settings.pipeline)
+
+    async def startup(ctx: dict[str, Any]) -> None:
+        await wait_for_redis(store)
+        ctx["tab"] = WorkerState(settings=settings, store=store, pool=ToolClientPool(settings), pipeline=chosen)
+        log.info("agent-worker ready", extra={"concurrency": settings.worker_concurrency, "queue": queue.name})
+
+    async def shutdown(ctx: dict[str, Any]) -> None:
+        state: WorkerState | None = ctx.get("tab")
+        if state is not None:
+            await state.pool.aclose()
+        await store.close()
+
+    worker: Worker[Any] = Worker(
+        queue,
+        functions=[(JOB_FUNCTION, run_job)],
+        concurrency=settings.worker_concurrency,
+        startup=startup,
+        shutdown=shutdown,
+        timers={"sweep": settings.sweep_interval_s, "schedule": 1, "abort": 1, "worker_info": 10},
+        shutdown_grace_period_s=settings.shutdown_grace_s,
+    )
+    return worker, queue
+
+
+async def serve_worker(settings: Settings, pipeline: Pipeline | None = None) -> None:
+    """Run until SIGINT/SIGTERM (saq installs the handlers); running jobs get `shutdown_grace_s` to finish."""
+    worker, queue = build_worker(settings, pipeline)
+    await queue.connect()
+    try:
+        await worker.start()
+    finally:
+        await queue.disconnect()
+
+
+__all__ = ["build_worker", "make_store", "serve_worker", "wait_for_redis"]
