@@ -15,9 +15,9 @@ venv: $(STAMP)
 $(STAMP): requirements/dev.txt $(PYPROJECTS)
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
 	@echo "installing packages into $(VENV) (first run: a few minutes)"
-	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v "is ignored" || true
-	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check -r requirements/dev.txt 2>&1 | grep -v "is ignored" || { echo "pip install failed"; exit 1; }
-	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check --no-deps $(addprefix -e ,$(PACKAGES)) 2>&1 | grep -v "is ignored" || { echo "pip install of the project failed"; exit 1; }
+	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | sed "/is ignored/d"
+	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check -r requirements/dev.txt 2>&1 | sed "/is ignored/d" || { echo "pip install failed"; exit 1; }
+	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check --no-deps $(addprefix -e ,$(PACKAGES)) 2>&1 | sed "/is ignored/d" || { echo "pip install of the project failed"; exit 1; }
 	@touch $(STAMP)
 
 test: $(STAMP)

@@ -61,6 +61,7 @@ services:
     environment:
       <<: *agent-env
       TAB_AGENT_WORKER_CONCURRENCY: ${TAB_AGENT_WORKER_CONCURRENCY:-4}
+    stop_grace_period: 45s
     depends_on:
       redis:
         condition: service_healthy

@@ -2,6 +2,13 @@
 
 Every answer is parsed into a typed value or an explicit `unparseable` result carrying the raw text;
 a reply is never raised as an exception. Images are artifact references read from the data root.
+
+Status: 'ok' (a typed answer), 'unparseable' (no answer found in the reply, after one corrective retry) or
+'invalid' (well-formed but not allowed: a mark id that was not shown, a score outside 0..5). `raw` is the
+model's last reply text. In `accounting`, `latency_ms` is the time spent waiting for the VLM: the sum of the
+calls for a single judgment, the wall time of the whole batch for scene-filter and score (calls overlap).
+A VLM backend that is down or too slow is a 503 `vlm_unavailable` with Retry-After (retryable); a server that
+refuses the request itself is a 502 `vlm_rejected`; a missing image is a 404 `artifact_not_found`.
 """
 
 from __future__ import annotations
@@ -14,6 +21,7 @@ from tab_schemas.common import ArtifactRef, BoxXYXY, ModelAccounting, StrictMode
 
 Query = Annotated[str, Field(min_length=1, max_length=1000)]
 AnswerStatus = Literal["ok", "unparseable", "invalid"]
+_RAW_DESCRIPTION = "The model's last reply text (for traces and debugging)."
 
 
 class ParsedQuery(StrictModel):
@@ -40,7 +48,7 @@ class ParseQueryRequest(StrictModel):
 class ParseQueryResponse(StrictModel):
     status: AnswerStatus
     parsed: ParsedQuery | None
-    raw: str | None = None
+    raw: str | None = Field(default=None, description=_RAW_DESCRIPTION)
     accounting: ModelAccounting
 
 
@@ -54,7 +62,7 @@ class YesNoResult(StrictModel):
     frame: int
     status: AnswerStatus
     answer: bool | None
-    raw: str | None = None
+    raw: str | None = Field(default=None, description=_RAW_DESCRIPTION)
 
 
 class SceneFilterResponse(StrictModel):
@@ -73,7 +81,7 @@ class ScoreResult(StrictModel):
     status: AnswerStatus
     is_present: bool | None
     score: float | None = Field(default=None, ge=0, le=5)
-    raw: str | None = None
+    raw: str | None = Field(default=None, description=_RAW_DESCRIPTION)
 
 
 class ScoreResponse(StrictModel):
@@ -93,11 +101,13 @@ class VerifyTrackRequest(StrictModel):
 class VerifyTrackResponse(StrictModel):
     status: AnswerStatus
     answer: bool | None
-    raw: str | None = None
+    raw: str | None = Field(default=None, description=_RAW_DESCRIPTION)
     accounting: ModelAccounting
 
 
 class MarkBox(StrictModel):
+    """One numbered mark of a Set-of-Marks image; the box is rendered as text in the prompt."""
+
     id: int = Field(ge=0)
     box_xyxy: BoxXYXY
 
@@ -116,7 +126,7 @@ class SelectMarkResponse(StrictModel):
 
     status: AnswerStatus
     mark_id: int | None
-    raw: str | None = None
+    raw: str | None = Field(default=None, description=_RAW_DESCRIPTION)
     accounting: ModelAccounting
 
 

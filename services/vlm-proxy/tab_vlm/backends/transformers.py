@@ -1,0 +1,93 @@
+"""Qwen2.5-VL / Qwen3-VL in process (transformers), for a single-GPU host without a model server.
+
+Loaded once through `AutoModelForImageTextToText` + `AutoProcessor` from `TAB_VLM_MODEL` (a local folder or a hub
+id already in the local cache); greedy decoding at temperature 0. Calls are serialised on one device (a lock):
+the GPU runs one generation at a time, and the service's semaphore still bounds what waits.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import time
+from typing import Any
+
+from PIL import Image
+
+from tab_vlm.backends.base import BackendUnavailable, ChatCall, ImagePart, Reply
+from tab_vlm.config import Settings
+
+
+def _hf_messages(call: ChatCall) -> list[dict[str, Any]]:
+    """Our messages in the processor's chat format; images as PIL in their original order."""
+    out: list[dict[str, Any]] = []
+    for message in call.messages:
+        content: list[dict[str, Any]] = []
+        for part in message.parts:
+            if isinstance(part, ImagePart):
+                content.append({"type": "image", "image": Image.open(io.BytesIO(part.jpeg)).convert("RGB")})
+            elif part:
+                content.append({"type": "text", "text": part})
+        out.append({"role": message.role, "content": content})
+    return out
+
+
+class TransformersBackend:
+    name = "transformers"
+
+    def __init__(self, model: Any, processor: Any, settings: Settings) -> None:
+        self._model = model
+        self._processor = processor
+        self._settings = settings
+        self._lock = asyncio.Lock()
+
+    @classmethod
+    def load(cls, settings: Settings) -> TransformersBackend:
+        """Load model and processor once; device 'auto' is CUDA when available, dtype 'auto' bf16 on GPU."""
+        import torch
+        from transformers import AutoModelForImageTextToText, AutoProcessor
+
+        device = settings.device if settings.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu")
+        if settings.dtype == "auto":
+            dtype = torch.bfloat16 if device.startswith("cuda") else torch.float32
+        else:
+            dtype = getattr(torch, settings.dtype)
+        processor = AutoProcessor.from_pretrained(settings.model)
+        model = AutoModelForImageTextToText.from_pretrained(settings.model, dtype=dtype).to(device).eval()
+        return cls(model, processor, settings)
+
+    def _generate(self, call: ChatCall) -> Reply:
+        import torch
+
+        start = time.perf_counter()
+        inputs = self._processor.apply_chat_template(
+            _hf_messages(call), add_generation_prompt=True, tokenize=True, return_dict=True, return_tensors="pt"
+        ).to(self._model.device)
+        options: dict[str, Any] = {"max_new_tokens": call.max_tokens, "do_sample": call.temperature > 0}
+        if call.temperature > 0:
+            options["temperature"] = call.temperature
+        if call.stop:
+            options.update(stop_strings=list(call.stop), tokenizer=self._processor.tokenizer)
+        with torch.inference_mode():
+            output = self._model.generate(**inputs, **options)
+        prompt_len = inputs["input_ids"].shape[1]
+        new_tokens = output[0, prompt_len:]
+        text = self._processor.decode(new_tokens, skip_special_tokens=True)
+        return Reply(text=text, prompt_tokens=int(prompt_len), completion_tokens=int(new_tokens.shape[0]),
+                     latency_ms=(time.perf_counter() - start) * 1000.0)
+
+    async def complete(self, call: ChatCall) -> Reply:
+        async with self._lock:
+            try:
+                return await asyncio.to_thread(self._generate, call)
+            except (RuntimeError, MemoryError) as exc:
+                raise BackendUnavailable(f"in-process model failed: {type(exc).__name__}: {exc}"[:300]) from exc
+
+    async def ready(self) -> tuple[bool, str]:
+        return True, f"{self._settings.model} on {self._model.device}"
+
+    async def aclose(self) -> None:
+        return None
+
+
+__all__ = ["TransformersBackend"]

@@ -1,0 +1,105 @@
+"""Artifact images to JPEG within a pixel budget, cached: reference clips are re-sent at every expansion step.
+
+JPEG sources already inside the budget are sent byte for byte (no decode, no generation loss); larger ones are
+decoded at a reduced DCT scale where possible, area-resized and re-encoded.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tab_common.artifacts import resolve_ref
+from tab_common.errors import InvalidInput, NotFound
+from tab_vlm.backends.base import ImagePart
+
+_JPEG_MAGIC = b"\xff\xd8\xff"
+_REDUCED = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4), (2, cv2.IMREAD_REDUCED_COLOR_2))
+
+
+def fit_to_budget(width: int, height: int, max_pixels: int) -> tuple[int, int]:
+    """Largest (w, h) with the same aspect ratio and w*h <= max_pixels; never upscales."""
+    if width * height <= max_pixels:
+        return width, height
+    scale = math.sqrt(max_pixels / (width * height))
+    return max(1, math.floor(width * scale)), max(1, math.floor(height * scale))
+
+
+def _jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's SOF marker without decoding pixels; None if not found."""
+    i = 2
+    while i + 9 < len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        length = int.from_bytes(data[i + 2:i + 4], "big")
+        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
+            return int.from_bytes(data[i + 7:i + 9], "big"), int.from_bytes(data[i + 5:i + 7], "big")
+        i += 2 + length
+    return None
+
+
+def encode_image(data: bytes, *, max_pixels: int, quality: int) -> ImagePart:
+    """JPEG bytes of an encoded image (JPEG, PNG, ...) within `max_pixels`; raises `InvalidInput` if undecodable."""
+    if data.startswith(_JPEG_MAGIC):
+        size = _jpeg_size(data)
+        if size is not None and size[0] * size[1] <= max_pixels:
+            return ImagePart(jpeg=data, width=size[0], height=size[1])
+    buf = np.frombuffer(data, np.uint8)
+    full = _jpeg_size(data) if data.startswith(_JPEG_MAGIC) else None
+    flag = cv2.IMREAD_COLOR
+    if full is not None:
+        target = fit_to_budget(*full, max_pixels)
+        flag = next((f for k, f in _REDUCED if full[0] / k >= target[0]), cv2.IMREAD_COLOR)
+    img = cv2.imdecode(buf, flag)
+    if img is None:
+        raise InvalidInput("image cannot be decoded", code="invalid_image")
+    h, w = img.shape[:2]
+    source_w = full[0] if full is not None else w
+    tw, th = fit_to_budget(w, h, max_pixels)
+    if (tw, th) != (w, h):
+        img = cv2.resize(img, (tw, th), interpolation=cv2.INTER_AREA)
+    ok, out = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise InvalidInput("image cannot be encoded as JPEG", code="invalid_image")
+    return ImagePart(jpeg=out.tobytes(), width=tw, height=th, scale=tw / source_w)
+
+
+class ImageLoader:
+    """Artifact ref -> `ImagePart`, with an LRU keyed by (path, mtime, size) so a rewritten file is re-read."""
+
+    def __init__(self, data_root: Path, *, max_pixels: int, quality: int, cache_size: int) -> None:
+        self._root = data_root
+        self._max_pixels = max_pixels
+        self._quality = quality
+        self._cache_size = cache_size
+        self._cache: OrderedDict[tuple[str, int, int], ImagePart] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def load(self, ref: str) -> ImagePart:
+        """Raises `NotFound` (artifact_not_found) or `ArtifactEscape` for a bad reference."""
+        path = resolve_ref(self._root, ref)
+        if not path.is_file():
+            raise NotFound(f"artifact is not a file: {ref}", code="artifact_not_found", details={"ref": ref})
+        stat = path.stat()
+        key = (str(path), stat.st_mtime_ns, stat.st_size)
+        with self._lock:
+            hit = self._cache.get(key)
+            if hit is not None:
+                self._cache.move_to_end(key)
+                return hit
+        part = encode_image(path.read_bytes(), max_pixels=self._max_pixels, quality=self._quality)
+        if self._cache_size:
+            with self._lock:
+                self._cache[key] = part
+                while len(self._cache) > self._cache_size:
+                    self._cache.popitem(last=False)
+        return part
+
+
+__all__ = ["ImageLoader", "encode_image", "fit_to_budget"]

@@ -1,0 +1,94 @@
+"""The paper's prompts as Jinja2 templates (package resources), rendered with StrictUndefined.
+
+Each kind has `<kind>.system.j2` and `<kind>.user.j2` made of named blocks; a deployment overrides one block
+with a same-named template in `TAB_VLM_PROMPTS_DIR` that does `{% extends "tab_vlm/<name>" %}` (ours).
+In a user template, each `[[IMAGE]]` line is where the next image goes, so the template (not the code) decides
+how text and images interleave.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+from jinja2 import (
+    ChoiceLoader,
+    Environment,
+    FileSystemLoader,
+    PackageLoader,
+    PrefixLoader,
+    StrictUndefined,
+    Undefined,
+    UndefinedError,
+)
+
+from tab_vlm.backends.base import ImagePart, Message
+
+PromptKind = Literal["parse_query", "scene_filter", "score", "verify_track", "select_mark"]
+PROMPT_KINDS: tuple[PromptKind, ...] = ("parse_query", "scene_filter", "score", "verify_track", "select_mark")
+IMAGE_SLOT = "[[IMAGE]]"
+
+MARKERS: dict[PromptKind, str] = {
+    "parse_query": "You are working on a 3D visual grounding task.",
+    "scene_filter": "You are a strict visual verification assistant.",
+    "score": "You are a visual filtering assistant.",
+    "verify_track": "You are an expert in Video Object Tracking and Visual Re-Identification.",
+    "select_mark": "You are an expert who identifies objects in annotated scenes.",
+}
+"""Opening line of each system prompt: stable phrases the simulated VLM recognises our prompts by."""
+
+
+class PromptError(RuntimeError):
+    """A template does not fit its call (a missing variable, wrong number of image slots): a deployment bug."""
+
+
+@lru_cache(maxsize=8)
+def environment(override_dir: Path | None = None) -> Environment:
+    package = PackageLoader("tab_vlm", "prompts")
+    loaders: list[Any] = [PrefixLoader({"tab_vlm": package}), package]
+    if override_dir is not None:
+        loaders.insert(0, FileSystemLoader(str(override_dir)))
+    env = Environment(
+        loader=ChoiceLoader(loaders), undefined=StrictUndefined, autoescape=False, keep_trailing_newline=False
+    )
+    env.filters["tojson"] = _tojson
+    return env
+
+
+def _tojson(value: Any) -> str:
+    """JSON as the model should read it (no HTML escaping); an undefined variable fails with its name."""
+    if isinstance(value, Undefined):
+        value._fail_with_undefined_error()
+    return json.dumps(value, ensure_ascii=False)
+
+
+def render_text(name: str, override_dir: Path | None = None, **variables: Any) -> str:
+    """Render one template; a variable it needs but was not given is a `PromptError` (StrictUndefined)."""
+    try:
+        return environment(override_dir).get_template(name).render(**variables).strip()
+    except UndefinedError as exc:
+        raise PromptError(f"{name}: {exc}") from exc
+
+
+def build_messages(
+    kind: PromptKind, images: list[ImagePart], *, override_dir: Path | None = None, **variables: Any
+) -> tuple[Message, ...]:
+    """System + user messages of `kind`; the user template's image slots take `images` in order."""
+    system = render_text(f"{kind}.system.j2", override_dir, **variables)
+    user = render_text(f"{kind}.user.j2", override_dir, **variables)
+    chunks = user.split(IMAGE_SLOT)
+    if len(chunks) - 1 != len(images):
+        raise PromptError(f"{kind}.user.j2 has {len(chunks) - 1} image slots for {len(images)} images")
+    parts: list[str | ImagePart] = []
+    for i, chunk in enumerate(chunks):
+        if chunk.strip():
+            parts.append(chunk.strip("\n"))
+        if i < len(images):
+            parts.append(images[i])
+    return Message("system", (system,)), Message("user", tuple(parts))
+
+
+__all__ = ["IMAGE_SLOT", "MARKERS", "PROMPT_KINDS", "PromptError", "PromptKind", "build_messages", "environment",
+           "render_text"]

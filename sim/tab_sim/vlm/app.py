@@ -1,0 +1,129 @@
+"""The simulated VLM's HTTP surface: OpenAI `POST /v1/chat/completions` and `GET /v1/models`, plus `/sim/stats`.
+
+Latency model (for benchmarks): each call costs `call_latency_ms + image_latency_ms * images + extra_latency_ms`,
+and at most `capacity` calls are served at once (a semaphore; excess calls wait), like a batching server.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import importlib
+import math
+import time
+import uuid
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+
+from tab_sim.vlm.config import SimVLMSettings
+from tab_sim.vlm.faults import apply_faults, request_rng
+from tab_sim.vlm.knowledge import SimKnowledge
+from tab_sim.vlm.oracle import Oracle
+from tab_sim.vlm.reading import UnreadableRequest, read_request
+
+
+class CallStats:
+    """Calls served and the most that were ever in flight at once (tests check the proxy's bound with it)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.in_flight = 0
+        self.peak_in_flight = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {"calls": self.calls, "in_flight": self.in_flight, "peak_in_flight": self.peak_in_flight}
+
+
+def _error(status: int, message: str, kind: str) -> JSONResponse:
+    """OpenAI's error shape, so clients handle it as they would a real server's."""
+    return JSONResponse(status_code=status, content={"error": {"message": message, "type": kind, "code": status}})
+
+
+def _planner_reply(messages: list[dict[str, str]], knowledge: SimKnowledge) -> str | None:
+    """Delegate a ReAct step to `tab_sim.vlm.react_policy.next_reply`; None if that module is not installed."""
+    try:
+        policy = importlib.import_module("tab_sim.vlm.react_policy")
+    except ModuleNotFoundError as exc:
+        if exc.name != "tab_sim.vlm.react_policy":
+            raise
+        return None
+    return str(policy.next_reply(messages, knowledge))
+
+
+def _usage(body: dict[str, Any], images: int, reply: str, per_image: int) -> dict[str, int]:
+    """Token estimate: characters / 4 of all text plus a fixed count per image."""
+    chars = 0
+    for message in body.get("messages", []):
+        content = message.get("content")
+        if isinstance(content, str):
+            chars += len(content)
+        else:
+            chars += sum(len(p.get("text", "")) for p in content or [] if p.get("type") == "text")
+    prompt = math.ceil(chars / 4) + per_image * images
+    completion = max(1, math.ceil(len(reply) / 4))
+    return {"prompt_tokens": prompt, "completion_tokens": completion, "total_tokens": prompt + completion}
+
+
+def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge | None = None) -> FastAPI:
+    settings = settings or SimVLMSettings()
+    knowledge = knowledge or SimKnowledge(settings.data_dir, thumb_size=settings.thumb_size)
+    oracle = Oracle(knowledge, settings)
+    capacity = asyncio.Semaphore(settings.capacity)
+    stats = CallStats()
+    app = FastAPI(title="simulated VLM (test double, not a model)")
+    app.state.stats = stats
+    app.state.knowledge = knowledge
+
+    @app.get("/v1/models")
+    async def models() -> dict[str, Any]:
+        """The one model name this simulator answers to."""
+        return {"object": "list", "data": [{"id": settings.model_name, "object": "model", "owned_by": "tab-sim"}]}
+
+    @app.get("/sim/stats")
+    async def sim_stats() -> dict[str, int]:
+        """Calls served and the peak number in flight."""
+        return stats.as_dict()
+
+    @app.post("/v1/chat/completions")
+    async def chat_completions(request: Request) -> JSONResponse:
+        """Answer one chat completion from ground truth (or delegate a planner step)."""
+        try:
+            body = await request.json()
+            read = read_request(body["messages"])
+        except (ValueError, KeyError, TypeError, UnreadableRequest) as exc:
+            return _error(400, f"unreadable request: {exc}", "invalid_request_error")
+        async with capacity:
+            stats.calls += 1
+            stats.in_flight += 1
+            stats.peak_in_flight = max(stats.peak_in_flight, stats.in_flight)
+            try:
+                delay = settings.call_latency_ms + settings.image_latency_ms * len(read.images)
+                await asyncio.sleep((delay + settings.extra_latency_ms) / 1000.0)
+                if read.kind == "planner":
+                    if read.images:
+                        return _error(400, "unrecognised prompt with images", "invalid_request_error")
+                    text = await asyncio.to_thread(_planner_reply, read.plain_messages, knowledge)
+                    if text is None:
+                        return _error(501, "no planner policy: tab_sim.vlm.react_policy is not installed",
+                                      "not_implemented")
+                else:
+                    answer = await asyncio.to_thread(oracle.answer, read)
+                    text = apply_faults(answer, settings, request_rng(settings.seed, body))
+            except UnreadableRequest as exc:
+                return _error(400, str(exc), "invalid_request_error")
+            finally:
+                stats.in_flight -= 1
+        return JSONResponse({
+            "id": f"chatcmpl-sim-{uuid.uuid4().hex[:12]}",
+            "object": "chat.completion",
+            "created": int(time.time()),
+            "model": settings.model_name,
+            "choices": [{"index": 0, "message": {"role": "assistant", "content": text}, "finish_reason": "stop"}],
+            "usage": _usage(body, len(read.images), text, settings.tokens_per_image),
+        })
+
+    return app
+
+
+__all__ = ["CallStats", "create_app"]

@@ -1,0 +1,52 @@
+"""Settings of the simulated VLM (env prefix TAB_SIMVLM_): error modes, latency model, visibility thresholds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import AliasChoices, Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+GarbleStyle = Literal["garbage", "fenced", "prose", "mixed"]
+
+
+class SimVLMSettings(BaseSettings):
+    """Every error mode is off by default: a clean simulated VLM answers exactly from ground truth."""
+
+    model_config = SettingsConfigDict(env_prefix="TAB_SIMVLM_", extra="ignore", populate_by_name=True)
+
+    data_dir: Path = Field(
+        default=Path("var/data"),
+        validation_alias=AliasChoices("TAB_SIMVLM_DATA_DIR", "TAB_DATA_DIR"),
+        description="Data root whose registered scenes (with ground truth) the simulated VLM knows.",
+    )
+    host: str = Field(default="127.0.0.1", description="Bind address.")
+    port: int = Field(default=8010, description="Port.")
+    model_name: str = Field(default="simulated-vlm", description="Name listed by GET /v1/models.")
+    seed: int = Field(default=0, description="Seed of every error draw (with the request content).")
+    wrong_yes_no_rate: float = Field(default=0.0, ge=0, le=1, description="Probability a yes/no answer is flipped.")
+    wrong_mark_rate: float = Field(default=0.0, ge=0, le=1, description="Probability a mark answer is another id.")
+    score_noise: float = Field(default=0.0, ge=0, description="Std-dev of Gaussian noise on scores (clipped 0..5).")
+    unparseable_rate: float = Field(
+        default=0.0, ge=0, le=1, description="Probability a reply is garbled in `unparseable_style`."
+    )
+    unparseable_style: GarbleStyle = Field(
+        default="garbage",
+        description="garbage: no answer at all; fenced: ```json fences; prose: answer wrapped in prose; mixed: any.",
+    )
+    call_latency_ms: float = Field(default=0.0, ge=0, description="Fixed cost of one call.")
+    image_latency_ms: float = Field(default=0.0, ge=0, description="Extra cost per image in the call.")
+    extra_latency_ms: float = Field(default=0.0, ge=0, description="Extra delay on every call (slow-server mode).")
+    capacity: int = Field(default=64, ge=1, description="Calls served at once; excess calls wait (server batch).")
+    min_pixels: int = Field(
+        default=400, ge=1,
+        description="verify-track: pixels of the tracked instance in the candidate for a YES "
+        "(scene-filter and score use the ground truth's visible.json).",
+    )
+    clear_pixels: int = Field(default=20_000, ge=1, description="Pixels at which a target is 'clearly visible' (5).")
+    tokens_per_image: int = Field(default=1200, ge=0, description="Prompt tokens counted per image.")
+    thumb_size: tuple[int, int] = Field(default=(32, 24), description="Thumbnail (w, h) used to identify frames.")
+
+
+__all__ = ["GarbleStyle", "SimVLMSettings"]
