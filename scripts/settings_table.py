@@ -14,11 +14,11 @@ from pydantic.fields import FieldInfo
 from pydantic_settings import BaseSettings
 
 SETTINGS = {
-    "agent (api and worker)": "tab_agent.config",
-    "vision": "tab_vision.config",
-    "geometry": "tab_geometry.config",
-    "vlm-proxy": "tab_vlm.config",
-    "simulated VLM (test double)": "tab_sim.vlm.config",
+    "agent (api and worker)": "tab_agent.config:Settings",
+    "vision": "tab_vision.config:Settings",
+    "geometry": "tab_geometry.config:Settings",
+    "vlm-proxy": "tab_vlm.config:Settings",
+    "simulated VLM (test double, not a model)": "tab_sim.vlm.config:SimVLMSettings",
 }
 README = Path(__file__).resolve().parents[1] / "README.md"
 BEGIN, END = "<!-- settings:begin -->", "<!-- settings:end -->"
@@ -32,10 +32,9 @@ def _env_name(cls: type[BaseSettings], name: str, field: FieldInfo) -> str:
 
 
 def _default(field: FieldInfo) -> str:
-    if field.default_factory is not None:
-        value = field.default_factory()  # type: ignore[call-arg]
-    else:
-        value = field.default
+    value = field.default_factory() if field.default_factory is not None else field.default  # type: ignore[call-arg]
+    if isinstance(value, list | tuple):
+        value = ",".join(str(v) for v in value)
     text = "" if value is None else str(value)
     return f"`{text}`" if text else "—"
 
@@ -44,11 +43,12 @@ def table() -> str:
     """One Markdown table per service, env var | default | description."""
     seen_shared: set[str] = set()
     out: list[str] = []
-    for title, module in SETTINGS.items():
-        cls = importlib.import_module(module).Settings
+    for title, target in SETTINGS.items():
+        module, name = target.split(":")
+        cls = getattr(importlib.import_module(module), name)
         rows = []
-        for name, field in cls.model_fields.items():
-            env = _env_name(cls, name, field)
+        for field_name, field in cls.model_fields.items():
+            env = _env_name(cls, field_name, field)
             if env in seen_shared:
                 continue
             if not isinstance(field.validation_alias, str):
