@@ -18,6 +18,7 @@ $(STAMP): requirements/dev.txt $(PYPROJECTS)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | sed "/is ignored/d"
 	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check -r requirements/dev.txt 2>&1 | sed "/is ignored/d" || { echo "pip install failed"; exit 1; }
 	@set -o pipefail; $(BIN)/python -m pip install -q --disable-pip-version-check --no-deps $(addprefix -e ,$(PACKAGES)) 2>&1 | sed "/is ignored/d" || { echo "pip install of the project failed"; exit 1; }
+	@$(BIN)/python scripts/ensure_native_libs.py
 	@touch $(STAMP)
 
 test: $(STAMP)

@@ -25,16 +25,32 @@ class MaskedFrame(StrictModel):
 class ReconstructOptions(StrictModel):
     """Reference-code parameters by default, plus our robustness options (on where the benchmark shows gains)."""
 
-    erode_px: int = Field(default=2, ge=0, le=30, description="Mask erosion before lookup (colour pixels).")
+    erode_px: int = Field(default=4, ge=0, le=30, description="Mask erosion before lookup (colour pixels).")
     drop_depth_edges: bool = Field(default=True, description="Drop pixels at depth discontinuities.")
     depth_edge_m: float = Field(default=0.05, gt=0, description="Neighbour depth jump that marks an edge.")
-    max_depth_m: float | None = Field(default=6.0, gt=0, description="Ignore depth beyond this (None: no cap).")
+    depth_edge_rel: float = Field(
+        default=0.0, ge=0, le=1, description="Extra edge threshold per metre of depth (jump > m + rel * depth)."
+    )
+    edge_band_px: int = Field(default=2, ge=1, le=15, description="Width of the dropped band at an edge (depth px).")
+    max_depth_m: float | None = Field(default=None, gt=0, description="Ignore depth beyond this (None: no cap).")
     max_points: int = Field(default=100_000, ge=1000, description="Seeded random subsample before cleaning.")
     sor_neighbors: int = Field(default=35, ge=1)
     sor_std_ratio: float = Field(default=1.5, gt=0)
+    sor_voxel_m: float | None = Field(
+        default=None,
+        gt=0,
+        le=0.1,
+        description="Run SOR on voxel centroids of this size (even density, so thin parts survive); None: on points.",
+    )
     dbscan_eps_m: float = Field(default=0.075, gt=0)
     dbscan_min_points: int = Field(default=15, ge=1)
-    voxel_m: float | None = Field(default=None, gt=0, description="Optional voxel downsampling before DBSCAN.")
+    voxel_m: float | None = Field(
+        default=0.02,
+        gt=0,
+        le=0.1,
+        description="Cluster voxel centroids of this size and label each point by its voxel (None: every point; "
+        "~60x slower on 100k points). The fused cloud keeps all points.",
+    )
     seed: int = 0
 
 
@@ -53,6 +69,7 @@ class ReconstructStats(StrictModel):
     after_dbscan: int
     extent: Vec3 | None
     centroid: Vec3 | None
+    timings_ms: dict[str, float] = Field(default_factory=dict, description="Wall time per stage.")
 
 
 class ReconstructResponse(StrictModel):
@@ -71,6 +88,12 @@ class VisibilityOptions(StrictModel):
     min_visible_anchors: float = Field(default=0.5, ge=0, le=1, description="Fraction of anchors that must pass.")
     min_depth_m: float = Field(default=0.1, ge=0)
     border_px: int = Field(default=4, ge=0, description="Anchors closer than this to the border count as out.")
+    min_patch_valid: float = Field(
+        default=0.25, gt=0, le=1, description="Fraction of the depth patch that must hold a reading."
+    )
+    front_radius_px: int = Field(
+        default=8, ge=0, le=64, description="Object points projecting this close (depth px) set the anchor's front."
+    )
     max_frames: int = Field(default=32, ge=1, le=2000, description="Cap on selected frames (the paper: 32).")
     seed: int = 0
 
@@ -90,7 +113,10 @@ class FrameVisibility(StrictModel):
     visible: bool
     score: float = Field(ge=0, le=1, description="Fraction of anchors that passed.")
     prompts: list[Pixel] = Field(default_factory=list, description="Point prompts, colour-image pixels.")
-    reason: Literal["visible", "out_of_view", "behind_camera", "no_depth", "occluded"]
+    reason: Literal["visible", "out_of_view", "behind_camera", "no_depth", "occluded", "depth_mismatch"] = Field(
+        description="'occluded': the sensor sees a surface > epsilon before the object's front; 'depth_mismatch': it "
+        "sees > epsilon beyond the anchor (the object is not where the cloud says)."
+    )
 
 
 class CentroidCompleteResponse(StrictModel):

@@ -1,0 +1,1 @@
+"""HTTP layer of the geometry service: thin routers over `tab_geometry.service`."""

@@ -1,0 +1,141 @@
+"""`python -m tab_geometry.bench`: time the service's reconstruct and centroid-complete; last stdout line is JSON.
+
+Uses the real scan in ../shared/data when present (oracle masks of the ottoman from its ground-truth box, dilated by
+8 px), else a synthetic scene from tab_sim. Timings are of `GeometryService` methods, as the routes run them.
+Keys say whether the depth cache was cold (first decode of each frame) or warm.
+"""
+
+from __future__ import annotations
+
+import json
+import resource
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TypeVar
+
+import cv2
+import numpy as np
+
+from tab_eval.metrics import iou_3d
+from tab_geometry.oracle import box_masks
+from tab_geometry.service import GeometryService
+from tab_scenes.readers import read_scene
+from tab_scenes.store import save_scene
+from tab_schemas.geometry import (
+    BBoxRequest,
+    CentroidCompleteRequest,
+    MaskedFrame,
+    ReconstructOptions,
+    ReconstructRequest,
+)
+
+T = TypeVar("T")
+R = TypeVar("R")
+SHARED = Path(__file__).resolve().parents[3].parent / "shared" / "data"
+SCENE = "scene0050_00"
+OBJECTS = (8, 9, 10, 11, 28)
+OPTION_SETS: dict[str, dict[str, object]] = {
+    "reference": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": None},
+    "erode_only": {"drop_depth_edges": False},
+    "depth_edges_only": {"erode_px": 0},
+    "max_depth_4m_only": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": 4.0},
+    "default_with_sor_on_1cm_voxels": {"sor_voxel_m": 0.01},
+    "default": {},
+}
+
+
+def _register_real(root: Path) -> None:
+    (root / "shared").symlink_to(SHARED)
+    scene = read_scene(SHARED, f"scannet-frames/{SCENE}", scene_id=SCENE)
+    frames = [f.model_copy(update={"color": f"shared/{f.color}", "depth": f"shared/{f.depth}"}) for f in scene.frames]
+    save_scene(root, scene.model_copy(update={"frames": frames, "source": f"shared/{scene.source}"}))
+
+
+def _gt_boxes() -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    objs = json.loads((SHARED / "scannet-gt" / SCENE / "objects_gt_aabb.json").read_text())["objects"]
+    return {o["id"]: (np.array(o["min"]), np.array(o["max"])) for o in objs}
+
+
+def write_oracle_masks(
+    root: Path, svc: GeometryService, scene_id: str, boxes: dict[int, tuple[np.ndarray, np.ndarray]], dilate_px: int,
+    min_pixels: int = 800,
+) -> dict[int, list[MaskedFrame]]:
+    """Write oracle masks (dilated by `dilate_px`) of each box in every frame where it covers `min_pixels` pixels."""
+    scene, geom = svc.scene(scene_id)
+    out: dict[int, list[MaskedFrame]] = {oid: [] for oid in boxes}
+    for f in scene.valid_frames:
+        depth = svc.depth_m(scene, f)
+        camera, c2w = geom.camera(f.index), geom.aligned_c2w(f.index)
+        masks = box_masks(depth, camera, c2w, list(boxes.values()), dilate_px=dilate_px)
+        for oid, mask in zip(boxes, masks, strict=True):
+            if np.count_nonzero(mask) < min_pixels:
+                continue
+            ref = f"oracle/{scene_id}/{oid}/{f.index:05d}.png"
+            (root / ref).parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / ref), mask)
+            out[oid].append(MaskedFrame(frame=f.index, mask=ref))
+    return out
+
+
+def _timed(fn: Callable[[R], T], arg: R) -> tuple[T, float]:
+    t = time.perf_counter()
+    out = fn(arg)
+    return out, time.perf_counter() - t
+
+
+def run(root: Path) -> dict[str, object]:
+    _register_real(root)
+    boxes = {oid: box for oid, box in _gt_boxes().items() if oid in OBJECTS}
+    masks = write_oracle_masks(root, GeometryService(root, depth_cache_frames=0), SCENE, boxes, dilate_px=8)
+    result: dict[str, object] = {"scene": SCENE, "mask_spill_px": 8}
+    frames = masks[11]
+    for n in (32, 64):
+        svc = GeometryService(root)
+        req = ReconstructRequest(scene_id=SCENE, frames=frames[:n], out=f"bench/r{n}.ply")
+        resp, cold = _timed(svc.reconstruct, req)
+        _, warm = _timed(svc.reconstruct, req)
+        result[f"reconstruct_{n}_s"] = round(cold, 3)
+        result[f"reconstruct_{n}_cold_depth_s"] = round(cold, 3)
+        result[f"reconstruct_{n}_warm_depth_s"] = round(warm, 3)
+        result[f"reconstruct_{n}_stages_ms"] = resp.stats.timings_ms
+    svc = GeometryService(root)
+    cc = CentroidCompleteRequest(scene_id=SCENE, cloud="bench/r64.ply")
+    resp, cold = _timed(svc.centroid_complete, cc)
+    _, warm = _timed(svc.centroid_complete, cc)
+    result["centroid_complete_300_cold_depth_s"] = round(cold, 3)
+    result["centroid_complete_300_warm_depth_s"] = round(warm, 3)
+    result["centroid_complete_300_s"] = round(warm, 3)
+    result["centroid_complete_frames"] = len(resp.frames)
+    result["centroid_complete_visible"] = sum(f.visible for f in resp.frames)
+    ious: dict[str, dict[str, float]] = {}
+    for name, opts in OPTION_SETS.items():
+        per = {}
+        for oid in OBJECTS:
+            out = f"bench/{name}_{oid}.ply"
+            svc.reconstruct(
+                ReconstructRequest(scene_id=SCENE, frames=masks[oid], options=ReconstructOptions(**opts), out=out)
+            )
+            bb = svc.bbox(BBoxRequest(cloud=out))
+            lo, hi = boxes[oid]
+            per[str(oid)] = round(iou_3d(bb.aabb.as_list(), [*(lo + hi) / 2, *(hi - lo)]), 3) if bb.aabb else 0.0
+        per["mean"] = round(float(np.mean([per[str(o)] for o in OBJECTS])), 3)
+        ious[name] = per
+    result["robustness_iou_dilate8"] = ious
+    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return result
+
+
+def main() -> None:
+    if not (SHARED / "scannet-frames" / SCENE).is_dir():
+        sys.stdout.write(json.dumps({"error": "../shared/data real scan not present; nothing to benchmark"}) + "\n")
+        sys.exit(1)
+    with tempfile.TemporaryDirectory(prefix="tab-geometry-bench-") as tmp:
+        result = run(Path(tmp))
+    sys.stdout.write(json.dumps(result) + "\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,83 @@
+"""Cloud cleaning as the reference: seeded subsample, statistical outlier removal, largest DBSCAN cluster (open3d).
+
+Every step returns indices into its input so callers can count what each stage kept. The reference subsampled with
+the process-global np.random (boxes depended on query order); here the generator is seeded per call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import open3d as o3d
+
+from tab_geometry.camera import check_shape
+
+
+def _o3d_cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
+    return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+
+
+def seeded_subsample(n: int, max_points: int, seed: int) -> np.ndarray:
+    """Sorted indices of at most `max_points` of `n` points, drawn without replacement by a generator seeded `seed`."""
+    if n <= max_points:
+        return np.arange(n)
+    return np.sort(np.random.default_rng(seed).choice(n, size=max_points, replace=False))
+
+
+def statistical_inliers(
+    points: np.ndarray, neighbors: int, std_ratio: float, voxel_m: float | None = None
+) -> np.ndarray:
+    """Indices of (N, 3) `points` whose mean distance to `neighbors` neighbours is within `std_ratio` std of the mean.
+
+    Open3D's `remove_statistical_outlier`; the reference uses (35, 1.5). With `voxel_m` the test runs on voxel
+    centroids and a point stays if its voxel does: raw density grows where many views overlap and falls on thin parts
+    (chair legs), which SOR on raw points mistakes for outliers; voxel centroids have an even density.
+    """
+    check_shape(points, ("N", 3), "points")
+    if voxel_m is not None:
+        centres, inverse = voxel_groups(np.asarray(points, dtype=np.float64), voxel_m)
+        keep = np.zeros(len(centres), dtype=bool)
+        keep[statistical_inliers(centres, neighbors, std_ratio)] = True
+        return np.nonzero(keep[inverse])[0]
+    if len(points) <= neighbors:
+        return np.arange(len(points))
+    _, kept = _o3d_cloud(points).remove_statistical_outlier(nb_neighbors=neighbors, std_ratio=std_ratio)
+    return np.sort(np.asarray(kept, dtype=np.int64))
+
+
+def voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Voxel centroids (V, 3) of (N, 3) `points` and the (N,) voxel index of each point."""
+    keys = np.floor(points / voxel_m).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    sums = np.zeros((len(counts), 3), dtype=np.float64)
+    np.add.at(sums, inverse, points)
+    return sums / counts[:, None], inverse
+
+
+def largest_cluster(points: np.ndarray, eps_m: float, min_points: int, voxel_m: float | None = None) -> np.ndarray:
+    """Indices of the points of the largest DBSCAN cluster (by point count); all points if no cluster forms.
+
+    Args:
+        points: (N, 3) metres.
+        eps_m, min_points: DBSCAN parameters (reference: 0.075 m, 15).
+        voxel_m: cluster voxel centroids instead of points and give each point its voxel's label. Open3D's DBSCAN on
+            100k dense points takes ~2 s here; 2 cm voxels take ~30 ms and split the same structures at eps 7.5 cm.
+    Returns:
+        (M,) sorted int64 indices into `points`.
+    """
+    check_shape(points, ("N", 3), "points")
+    if len(points) == 0:
+        return np.arange(0)
+    if voxel_m is not None:
+        centres, inverse = voxel_groups(np.asarray(points, dtype=np.float64), voxel_m)
+        labels = np.asarray(_o3d_cloud(centres).cluster_dbscan(eps=eps_m, min_points=min_points))[inverse]
+    else:
+        labels = np.asarray(_o3d_cloud(points).cluster_dbscan(eps=eps_m, min_points=min_points))
+    clustered = labels[labels >= 0]
+    if clustered.size == 0:
+        return np.arange(len(points))
+    biggest = np.bincount(clustered).argmax()
+    return np.nonzero(labels == biggest)[0]
+
+
+__all__ = ["largest_cluster", "seeded_subsample", "statistical_inliers", "voxel_groups"]

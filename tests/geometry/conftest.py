@@ -1,0 +1,48 @@
+"""Fixtures of the geometry tests: an analytic scene, the real scan registered in a temporary data root."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from tab_geometry.config import Settings
+from tab_geometry.main import create_app
+from tab_geometry.service import GeometryService
+from tab_scenes.readers import read_scene
+from tab_scenes.store import save_scene
+from tests.geometry.scenes import write_scene
+
+REAL_SCENE = "scene0050_00"
+
+
+@pytest.fixture(scope="session")
+def analytic_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("geometry-analytic")
+    write_scene(root)
+    return root
+
+
+@pytest.fixture(scope="session")
+def client(analytic_root: Path) -> Iterator[TestClient]:
+    """The geometry app over HTTP (in-process), on the analytic data root."""
+    with TestClient(create_app(Settings(TAB_DATA_DIR=analytic_root))) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def real_root(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A data root whose `shared/` links to ../shared/data, with the real scan registered (frames read in place)."""
+    root = tmp_path_factory.mktemp("geometry-real")
+    (root / "shared").symlink_to(shared_data)
+    scene = read_scene(shared_data, f"scannet-frames/{REAL_SCENE}", scene_id=REAL_SCENE)
+    frames = [f.model_copy(update={"color": f"shared/{f.color}", "depth": f"shared/{f.depth}"}) for f in scene.frames]
+    save_scene(root, scene.model_copy(update={"frames": frames, "source": f"shared/{scene.source}"}))
+    return root
+
+
+@pytest.fixture(scope="session")
+def real_service(real_root: Path) -> GeometryService:
+    return GeometryService(real_root)

@@ -1,0 +1,71 @@
+"""Boxes of analytic clouds, and the reference's cleaning chain on clouds with known outliers and clusters."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tab_geometry.boxes import aabb, gravity_obb
+from tab_geometry.cleaning import largest_cluster, seeded_subsample, statistical_inliers
+
+
+def _cube_surface(center: np.ndarray, size: np.ndarray, n: int = 6000, yaw: float = 0.0) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    p = rng.uniform(-0.5, 0.5, (n, 3))
+    face = rng.integers(0, 6, n)
+    p[np.arange(n), face % 3] = np.where(face < 3, -0.5, 0.5)
+    p *= size
+    c, s = np.cos(yaw), np.sin(yaw)
+    return p @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]).T + center
+
+
+def test_aabb_of_a_cube_is_the_cube() -> None:
+    center, size = np.array([1.0, -2.0, 0.5]), np.array([0.4, 0.6, 1.0])
+    box = aabb(_cube_surface(center, size))
+    np.testing.assert_allclose(box.center, center, atol=1e-9)
+    np.testing.assert_allclose(box.size, size, atol=1e-9)
+    corners = box.corners()
+    np.testing.assert_allclose(corners.min(axis=0), center - size / 2)
+    np.testing.assert_allclose(corners[7], center + size / 2)
+
+
+def test_gravity_obb_recovers_yaw_and_size_of_a_rotated_box() -> None:
+    center, size = np.array([0.0, 0.0, 1.0]), np.array([1.2, 0.5, 0.8])
+    box = gravity_obb(_cube_surface(center, size, yaw=0.3))
+    assert box.yaw == pytest.approx(0.3, abs=1e-3)
+    np.testing.assert_allclose(box.size, size, atol=1e-3)
+    np.testing.assert_allclose(box.center, center, atol=1e-3)
+
+
+def test_gravity_obb_of_an_axis_aligned_box_equals_its_aabb() -> None:
+    pts = _cube_surface(np.array([2.0, 1.0, 0.3]), np.array([0.5, 0.3, 0.6]))
+    obb, box = gravity_obb(pts), aabb(pts)
+    assert abs(obb.yaw) < 1e-6 or abs(abs(obb.yaw) - np.pi / 2) < 1e-6
+    np.testing.assert_allclose(np.sort(obb.size[:2]), np.sort(box.size[:2]), atol=1e-4)
+
+
+def test_sor_removes_flying_pixels_so_the_box_is_not_destroyed() -> None:
+    """The reference's lesson: without SOR a handful of flying pixels wreck the min/max box."""
+    plane = np.random.default_rng(0).uniform([0, 0, 0], [1, 1, 0.01], (20000, 3))
+    flying = np.array([[0.5, 0.5, 3.0], [4.0, 0.2, 0.0], [-2.0, 0.5, 1.0]])
+    pts = np.vstack([plane, flying])
+    kept = pts[statistical_inliers(pts, 35, 1.5)]
+    assert aabb(kept).size[2] < 0.02
+    assert len(kept) > 0.9 * len(plane)
+
+
+@pytest.mark.parametrize("voxel", [None, 0.02])
+def test_largest_cluster_keeps_the_bigger_of_two_separated_objects(voxel: float | None) -> None:
+    rng = np.random.default_rng(0)
+    big = rng.uniform([0, 0, 0], [0.5, 0.5, 0.5], (8000, 3))
+    small = rng.uniform([1.0, 0, 0], [1.2, 0.2, 0.2], (2000, 3))
+    pts = np.vstack([big, small])
+    kept = largest_cluster(pts, 0.075, 15, voxel)
+    assert set(kept.tolist()) == set(range(8000))
+
+
+def test_subsample_is_seeded_and_deterministic() -> None:
+    a, b = seeded_subsample(10**6, 1000, 7), seeded_subsample(10**6, 1000, 7)
+    assert np.array_equal(a, b) and len(np.unique(a)) == 1000
+    assert not np.array_equal(a, seeded_subsample(10**6, 1000, 8))
+    assert np.array_equal(seeded_subsample(50, 1000, 0), np.arange(50))
