@@ -67,7 +67,9 @@ class SceneModel(StrictModel):
         default=None, description="Colour-camera to depth-camera extrinsics; None means identity (registered)."
     )
     axis_alignment: Matrix4 = Field(description="Raw world to aligned frame.")
-    bounds: Bounds3D | None = Field(default=None, description="Bounds of camera centres and sampled depth points plus a margin, aligned frame.")
+    bounds: Bounds3D | None = Field(
+        default=None, description="Bounds of camera centres and sampled depth points plus a margin, aligned frame."
+    )
     frames: list[FrameRecord]
     ground_truth: ArtifactRef | None = Field(
         default=None, description="Folder of ground truth (objects.json, instances/NNNNN.png) if the scan has one."

@@ -1,0 +1,1 @@
+"""Evaluation: the benchmarks' metric rules, query-set loaders, batch evaluation, ablation and speed bench."""

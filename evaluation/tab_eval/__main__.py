@@ -1,0 +1,159 @@
+"""`python -m tab_eval eval|score|ablation|bench`: batch evaluation, metric tables, the ablation, the speed bench.
+
+`score` and `bench` end with one JSON object on the last stdout line, for scripts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import sys
+from pathlib import Path
+
+from rich.console import Console
+
+from tab_eval import datasets
+from tab_eval.records import read_results
+from tab_eval.report import to_rich
+from tab_eval.runner import EvalConfig, run_eval
+from tab_eval.scoring import Scores, score
+from tab_schemas.agent import GroundOptions
+
+console = Console(stderr=False, soft_wrap=True)
+
+
+def _meta_path(results: Path) -> Path:
+    return results.with_name(results.stem + ".meta.json")
+
+
+def load_inputs(args: argparse.Namespace) -> tuple[list[datasets.EvalQuery], datasets.GTIndex, list[Path]]:
+    """Queries and GT from --queries/--gt files and the registered synthetic scenes of --synthetic-root."""
+    gt_paths = [Path(p) for p in args.gt]
+    query_paths = [Path(p) for p in args.queries]
+    if args.synthetic_root:
+        dirs = datasets.synthetic_gt_dirs(Path(args.synthetic_root), args.scenes or None)
+        gt_paths += dirs
+        query_paths += dirs
+    gt = datasets.load_gt(gt_paths)
+    queries = [q for p in query_paths for q in datasets.load_queries(p)]
+    if args.scenes:
+        queries = [q for q in queries if q.scene_id in set(args.scenes)]
+    if args.limit:
+        queries = queries[: args.limit]
+    labels = datasets.load_raw_to_nyu40(Path(args.scannet_labels)) if args.scannet_labels else None
+    return datasets.fill_tags(queries, gt, labels), gt, gt_paths
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    queries, gt, gt_paths = load_inputs(args)
+    out = Path(args.out)
+    options = GroundOptions.model_validate_json(args.options) if args.options else GroundOptions()
+    cfg = EvalConfig(base_url=args.url, concurrency=args.concurrency, options=options, progress=not args.no_progress)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    meta = {"gt": [str(p.resolve()) for p in gt_paths], "options": options.model_dump(mode="json")}
+    _meta_path(out).write_text(json.dumps(meta, indent=1))
+    outcome = asyncio.run(run_eval(queries, gt, out, cfg))
+    console.print(f"{outcome.submitted} queries run, {outcome.skipped} already in {out}")
+    print_scores(score(read_results(out), gt))
+    return 0
+
+
+def print_scores(scores: Scores) -> None:
+    for table in scores.tables:
+        console.print(to_rich(table))
+    print(json.dumps({k: round(v, 6) if isinstance(v, float) else v for k, v in scores.flat.items()}))
+
+
+def cmd_score(args: argparse.Namespace) -> int:
+    results = Path(args.results)
+    gt_paths = [Path(p) for p in args.gt]
+    if not gt_paths and _meta_path(results).exists():
+        gt_paths = [Path(p) for p in json.loads(_meta_path(results).read_text())["gt"] if Path(p).exists()]
+    official = None
+    if args.official:
+        official = datasets.official_lookup(datasets.load_queries(Path(args.official)))
+    print_scores(score(read_results(results), datasets.load_gt(gt_paths), official, args.benchmark))
+    return 0
+
+
+def cmd_ablation(args: argparse.Namespace) -> int:
+    from tab_eval import ablation  # imports the simulator and the dev stack: only when asked
+
+    table, flat, n = ablation.run_ablation(args)
+    md, png = ablation.write_reports(table, n, args)
+    console.print(to_rich(table))
+    console.print(f"wrote {md} and {png}")
+    print(json.dumps(ablation.headline(flat, n)))
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from tab_eval import bench
+
+    result = bench.run_bench(args)
+    for table in result.tables:
+        console.print(to_rich(table))
+    console.print(f"wrote {bench.write_reports(result, args)}")
+    print(json.dumps(result.summary))
+    return 0
+
+
+def _input_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--queries", action="append", default=[], help="Query set file (repeatable).")
+    p.add_argument("--gt", action="append", default=[], help="GT file or synthetic gt/ folder (repeatable).")
+    p.add_argument("--synthetic-root", help="Data root: every registered scene with ground truth.")
+    p.add_argument("--scenes", nargs="*", default=[], help="Only these scene ids.")
+    p.add_argument("--limit", type=int, default=0, help="Only the first N queries.")
+    p.add_argument("--scannet-labels", help="scannetv2-labels.combined.tsv: official unique flags from GT labels.")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tab_eval", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("eval", help="Run a query set against a running agent; resumable.")
+    _input_args(p)
+    p.add_argument("--url", default="http://127.0.0.1:8000", help="Agent API base URL.")
+    p.add_argument("--out", default="var/results/eval.jsonl", help="Results file (JSON Lines, appended).")
+    p.add_argument("--concurrency", type=int, default=4, help="Jobs in flight.")
+    p.add_argument("--options", help="GroundOptions as JSON, e.g. '{\"ste\": false}'.")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=cmd_eval)
+    p = sub.add_parser("score", help="Metric tables of a results file (ours or the reference code's).")
+    p.add_argument("results")
+    p.add_argument("--gt", action="append", default=[], help="GT for Nr3D snapping (default: the run's).")
+    p.add_argument("--official", help="VLM-Grounder ScanRefer CSV: the official unique/multiple flags.")
+    p.add_argument("--benchmark", choices=["scanrefer", "nr3d", "synthetic"], help="Override the detected one.")
+    p.set_defaults(func=cmd_score)
+    p = sub.add_parser("ablation", help="The paper's STE/MGE ablation on noisy synthetic scenes.")
+    p.add_argument("--scenes", type=int, default=3, help="Synthetic scenes to generate.")
+    p.add_argument("--queries-per-scene", type=int, default=20)
+    p.add_argument("--frames", type=int, default=60, help="Frames per scene.")
+    p.add_argument("--concurrency", type=int, default=4)
+    p.add_argument("--out", default="var/reports", help="Folder for ablation.md and ablation.png.")
+    p.add_argument("--data-root", default="var/eval/data", help="Data root of the generated scenes and the stack.")
+    p.add_argument("--fresh", action="store_true", help="Discard earlier ablation results instead of resuming.")
+    p.set_defaults(func=cmd_ablation)
+    p = sub.add_parser("bench", help="Our schedule vs the reference-like schedule under latency models.")
+    p.add_argument("--queries", type=int, default=20)
+    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--concurrency", type=int, default=1, help="Queries in flight (1 = per-query latency).")
+    p.add_argument("--out", default="var/reports", help="Folder for bench.json and bench.md.")
+    p.add_argument("--data-root", default="var/eval/data", help="Data root of the generated scene and the stack.")
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (KeyError, ValueError, FileNotFoundError) as exc:
+        console.print(f"[red]error:[/red] {exc}")
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""Safe extraction of an uploaded scan archive (zip or tar, optionally compressed).
+
+Every member is checked before anything is written: no absolute paths, no '..', no links, devices or
+FIFOs, at most `max_members` members and `max_bytes` uncompressed bytes (declared sizes are checked first,
+then the bytes actually written, so a lying header cannot exceed the limit).
+"""
+
+from __future__ import annotations
+
+import shutil
+import tarfile
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path, PurePosixPath
+from typing import IO
+
+from tab_scenes.errors import SceneReadError
+
+_CHUNK = 1 << 20
+
+
+def _safe_name(name: str) -> PurePosixPath:
+    clean = name.replace("\\", "/")
+    path = PurePosixPath(clean)
+    if not clean or "\x00" in clean or path.is_absolute() or clean.startswith("~") or ":" in path.parts[0]:
+        raise SceneReadError("archive_unsafe", f"archive member has an absolute or odd path: {name!r}",
+                             {"member": name})
+    if any(part == ".." for part in path.parts):
+        raise SceneReadError("archive_unsafe", f"archive member escapes the folder: {name!r}", {"member": name})
+    return PurePosixPath(*[p for p in path.parts if p not in ("", ".")])
+
+
+def _zip_members(zf: zipfile.ZipFile) -> Iterator[tuple[str, bool, int]]:
+    for info in zf.infolist():
+        mode = info.external_attr >> 16
+        if mode and (mode & 0o170000) not in (0, 0o100000, 0o040000):
+            raise SceneReadError("archive_unsafe", f"archive member is a link or special file: {info.filename!r}",
+                                 {"member": info.filename})
+        yield info.filename, info.is_dir(), info.file_size
+
+
+def _tar_members(tf: tarfile.TarFile) -> Iterator[tuple[str, bool, int]]:
+    for info in tf.getmembers():
+        if not (info.isfile() or info.isdir()):
+            raise SceneReadError("archive_unsafe", f"archive member is a link or special file: {info.name!r}",
+                                 {"member": info.name})
+        yield info.name, info.isdir(), info.size
+
+
+def _check(members: Iterator[tuple[str, bool, int]], max_bytes: int, max_members: int) -> None:
+    total = 0
+    for count, (name, _is_dir, size) in enumerate(members, start=1):
+        _safe_name(name)
+        total += size
+        if count > max_members:
+            raise SceneReadError("archive_too_large", f"archive has more than {max_members} members",
+                                 {"max_members": max_members})
+        if total > max_bytes:
+            raise SceneReadError("archive_too_large", f"archive expands to more than {max_bytes} bytes",
+                                 {"max_bytes": max_bytes})
+
+
+def _copy(src: IO[bytes], target: Path, budget: int) -> int:
+    written = 0
+    with target.open("wb") as out:
+        while chunk := src.read(_CHUNK):
+            written += len(chunk)
+            if written > budget:
+                raise SceneReadError("archive_too_large", "archive expands past its size limit",
+                                     {"max_bytes": budget})
+            out.write(chunk)
+    return written
+
+
+def extract_archive(archive: Path, dest: Path, *, max_bytes: int, max_members: int) -> Path:
+    """Extract `archive` into the new or empty folder `dest` and return `dest`.
+
+    Raises `SceneReadError` with code archive_invalid (not a zip/tar or corrupt), archive_unsafe or
+    archive_too_large; on error `dest` is removed again (hence it must not hold anything else).
+    """
+    if dest.exists() and any(dest.iterdir()):
+        raise FileExistsError(f"extraction folder {dest} is not empty")
+    dest.mkdir(parents=True, exist_ok=True)
+    budget = max_bytes
+    try:
+        if zipfile.is_zipfile(archive):
+            with zipfile.ZipFile(archive) as zf:
+                _check(_zip_members(zf), max_bytes, max_members)
+                for info in zf.infolist():
+                    target = dest / _safe_name(info.filename)
+                    if info.is_dir():
+                        target.mkdir(parents=True, exist_ok=True)
+                        continue
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    with zf.open(info) as src:
+                        budget -= _copy(src, target, budget)
+        elif tarfile.is_tarfile(archive):
+            with tarfile.open(archive) as tf:
+                _check(_tar_members(tf), max_bytes, max_members)
+                for info in tf.getmembers():
+                    target = dest / _safe_name(info.name)
+                    if info.isdir():
+                        target.mkdir(parents=True, exist_ok=True)
+                        continue
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    src = tf.extractfile(info)
+                    if src is None:
+                        raise SceneReadError("archive_unsafe", f"cannot read member {info.name!r}")
+                    budget -= _copy(src, target, budget)
+        else:
+            raise SceneReadError("archive_invalid", "upload is neither a zip nor a tar archive")
+    except SceneReadError:
+        shutil.rmtree(dest, ignore_errors=True)
+        raise
+    except (zipfile.BadZipFile, tarfile.TarError, OSError, EOFError, ValueError) as exc:
+        shutil.rmtree(dest, ignore_errors=True)
+        raise SceneReadError("archive_invalid", f"archive is corrupt: {exc}") from exc
+    return dest
+
+
+__all__ = ["extract_archive"]
