@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,6 +112,35 @@ async def test_no_target_anywhere_fails_with_a_reason_code(scenes: Scenes) -> No
         with pytest.raises(PipelineFailure) as err:
             await _ground(clients, scenes.root, "synthA", scenes.queries["synthA"][0].description, "none")
     assert err.value.code == "no_target_frames"
+
+
+async def test_fine_filter_removing_every_frame_falls_back_to_the_coarse_frames(scenes: Scenes) -> None:
+    # A unique target without anchors is visible in every coarse frame, so flipping every yes/no answer turns the
+    # whole fine filter to NO (frames without the target would turn to YES and hide the fallback).
+    q = next(q for q in scenes.queries["synthA"] if q.unique and not q.anchor_ids)
+    async with service_stack(scenes.root, simvlm={"wrong_yes_no_rate": 1.0}) as clients:
+        r = await _ground(clients, scenes.root, "synthA", q.description, "fine0")
+    assert "fine_filter_empty:reverted_to_coarse" in r.fallbacks
+    trace = json.loads((scenes.root / "jobs" / "fine0" / "trace.json").read_text())
+    fine = next(s for s in trace["steps"] if s["tool"] == "vlm_filter")
+    coarse = next(s for s in trace["steps"] if s["tool"] == "object_filter")
+    assert fine["fallbacks"] == ["fine_filter_empty:reverted_to_coarse"]
+    assert fine["observation"]["count"] == min(coarse["observation"]["count"], 20)
+
+
+async def test_no_id_in_the_best_view_passes_to_the_next_ranked_view(scenes: Scenes) -> None:
+    # Every mark answer is wrong: another id or -1 ('none'); a -1 makes the tool pass to the next ranked view.
+    q = next(q for q in scenes.queries["synthA"] if not q.unique)
+    async with service_stack(scenes.root, simvlm={"wrong_mark_rate": 1.0, "seed": 1}) as clients:
+        with contextlib.suppress(PipelineFailure):
+            await _ground(clients, scenes.root, "synthA", q.description, "noid")
+    trace = json.loads((scenes.root / "jobs" / "noid" / "trace.json").read_text())
+    step = next(s for s in trace["steps"] if s["tool"] == "argmax_image_and_seg_id")
+    skipped = [f for f in step["fallbacks"] if f.startswith("no_id_in_view:")]
+    assert skipped
+    tried = step["observation"]["tried"] if step["observation"] else None
+    if tried is not None:
+        assert skipped == [f"no_id_in_view:{f}" for f in tried[:-1]]
 
 
 async def test_mge_finding_nothing_falls_back_to_ste_frames(scenes: Scenes) -> None:

@@ -22,6 +22,8 @@ from tab_schemas.vlm import FrameImage, ParsedQuery
 
 #: Minimum box IoU with the previous frame's target for an instance to be the same target in the next frame.
 MIN_ASSOCIATION_IOU = 0.1
+#: Box IoU above which the best-overlapping instance is the target without asking the VLM (no rival overlaps).
+CLEAR_ASSOCIATION_IOU = 0.5
 
 
 def parsed(run: Run) -> ParsedQuery:
@@ -68,7 +70,8 @@ def associate(previous: Track, frame: int, instances: FrameInstances) -> Track |
     """The instance of `frame` that continues `previous`: highest box IoU, at least `MIN_ASSOCIATION_IOU`.
 
     Adjacent frames move little, so geometric overlap identifies the instance as well as a second VLM call
-    (the reference asks the VLM for a mark id again) at no model cost.
+    (the reference asks the VLM for a mark id again) at no model cost; `is_clear_association` says when it may
+    be trusted.
     """
     best: Instance | None = None
     best_iou = MIN_ASSOCIATION_IOU
@@ -79,6 +82,19 @@ def associate(previous: Track, frame: int, instances: FrameInstances) -> Track |
     if best is None:
         return None
     return Track(frame=frame, box_xyxy=list(best.box_xyxy), mask=best.mask, instance_id=best.id)
+
+
+def is_clear_association(previous: Track, instances: FrameInstances) -> bool:
+    """True when box overlap alone identifies the target: it is the frame's only instance of the class, or it
+    overlaps the previous box by `CLEAR_ASSOCIATION_IOU` while no other instance overlaps it at all.
+
+    With several same-class instances and a large camera move (sparse frames) the best-overlapping box can be a
+    neighbour's; those frames go to the VLM's mark selection instead.
+    """
+    overlaps = sorted((box_iou(previous.box_xyxy, i.box_xyxy) for i in instances.instances), reverse=True)
+    if len(overlaps) == 1:
+        return overlaps[0] >= MIN_ASSOCIATION_IOU
+    return overlaps[0] >= CLEAR_ASSOCIATION_IOU and overlaps[1] == 0.0
 
 
 def track_of(frame: int, inst: Instance) -> Track:
@@ -110,10 +126,12 @@ def raw_image(run: Run, frame: int) -> FrameImage:
 
 
 __all__ = [
+    "CLEAR_ASSOCIATION_IOU",
     "MIN_ASSOCIATION_IOU",
     "associate",
     "box_iou",
     "clip_image",
+    "is_clear_association",
     "parsed",
     "raw_image",
     "render_target",

@@ -10,7 +10,9 @@ from pydantic import Field
 from tab_agent.pipeline.api import PipelineFailure
 from tab_agent.pipeline.helpers import (
     associate,
+    box_iou,
     clip_image,
+    is_clear_association,
     parsed,
     raw_image,
     render_target,
@@ -22,7 +24,6 @@ from tab_agent.pipeline.meter import (
     GEOMETRY_BBOX,
     GEOMETRY_CENTROID,
     GEOMETRY_RECONSTRUCT,
-    VISION_MARKS,
     VISION_SEGMENT_POINTS,
     VLM_VERIFY_TRACK,
 )
@@ -30,7 +31,7 @@ from tab_agent.pipeline.registry import ToolUsageError
 from tab_agent.pipeline.run import Run
 from tab_agent.pipeline.state import Track
 from tab_agent.pipeline.ste import DirectionResult, expand_direction
-from tab_agent.pipeline.tools_think import NoArgs, select_mark
+from tab_agent.pipeline.tools_think import NoArgs, mark_target
 from tab_schemas.common import StrictModel
 from tab_schemas.geometry import (
     BBoxRequest,
@@ -38,14 +39,14 @@ from tab_schemas.geometry import (
     CentroidCompleteRequest,
     CentroidCompleteResponse,
     MaskedFrame,
+    ReconstructOptions,
     ReconstructRequest,
     ReconstructResponse,
     VisibilityOptions,
 )
 from tab_schemas.vision import (
-    Mark,
-    MarksRequest,
-    MarksResponse,
+    FrameInstances,
+    Instance,
     PointPrompt,
     SegmentPointsRequest,
     SegmentPointsResponse,
@@ -54,6 +55,14 @@ from tab_schemas.vlm import VerifyTrackRequest, VerifyTrackResponse
 
 #: Frames verified concurrently per STE step (speculation); 1 is the sequential rule.
 STE_WINDOW = 3
+#: Point-prompted frames per job at most: 300 coarse frames + 30 keeps the issue's 330 frame-prompt pairs.
+MGE_MAX_POINT_PROMPTS = 30
+#: Box IoU with a target-class instance that a point-prompted mask needs to be kept.
+MGE_CLASS_IOU = 0.5
+#: Target-cloud cleaning: SOR on 2 cm voxel centroids keeps thin parts (chair backs, shelves); DBSCAN at 0.2 m
+#: keeps an object built of parts a few centimetres apart in one cluster. From perfect ground-truth masks of
+#: 46 synthetic targets this raises the reconstructable share (box IoU >= 0.5) from 37 to 42.
+RECONSTRUCT_OPTIONS = ReconstructOptions(sor_voxel_m=0.02, dbscan_eps_m=0.2)
 #: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
 CLIP_MAX = 8
 
@@ -96,7 +105,7 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
         found = await segments(run, span, run.state.threshold)
         chain: list[Track] = []
         for frame in span:
-            nxt = associate(chain[-1] if chain else previous, frame, found[frame])
+            nxt = await _continue_track(run, chain[-1] if chain else previous, frame, found[frame])
             if nxt is None:
                 break
             chain.append(nxt)
@@ -113,6 +122,19 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
     bwd = await expand_direction(seed, order[:pos][::-1], [seed, *fwd.accepted], budget=per_direction,
                                  collected=done, **kw)
     return fwd, bwd
+
+
+async def _continue_track(run: Run, previous: Track, frame: int, found: FrameInstances) -> Track | None:
+    """The target's instance in `frame`: by box overlap when that is unambiguous, else by the VLM's mark choice
+    (the reference code asks the VLM in every frame); None when the frame shows no instance of the target."""
+    if not found.instances:
+        return None
+    if is_clear_association(previous, found):
+        return associate(previous, frame, found)
+    mark_id = (await mark_target(run, frame, found))[1]
+    if mark_id is None:
+        return None
+    return track_of(frame, next(i for i in found.instances if i.id == mark_id))
 
 
 async def _verify(run: Run, clip: list[Track], candidate: Track) -> bool:
@@ -143,13 +165,7 @@ async def expand_from_secondary_view(run: Run, _: NoArgs) -> SecondaryOut:
         return SecondaryOut(frames="ste", count=0)
     pick = max(pool, key=lambda f: (min(abs(f - c) for c in have), -f))
     found = (await segments(run, [pick], state.threshold))[pick]
-    mark_id = None
-    if found.instances:
-        view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
-            scene_id=state.scene.scene_id, frame=pick, style="marks",
-            marks=[Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances],
-            out=f"{run.job_dir_ref}/views/marks_{pick:05d}.png"), MarksResponse)
-        mark_id = await select_mark(run, pick, view.image, found)
+    mark_id = (await mark_target(run, pick, found))[1] if found.instances else None
     if mark_id is None:
         run.fallback(f"secondary_view_skipped:no_id:{pick}")
         return SecondaryOut(frames="ste", count=0, seed_frame=pick)
@@ -222,7 +238,7 @@ async def reconstruct_point_cloud(run: Run, args: ReconstructArgs) -> CloudOut:
 
 
 async def _reconstruct(run: Run, masks: list[MaskedFrame], out: str) -> ReconstructResponse:
-    body = ReconstructRequest(scene_id=run.state.scene.scene_id, frames=masks, out=out)
+    body = ReconstructRequest(scene_id=run.state.scene.scene_id, frames=masks, options=RECONSTRUCT_OPTIONS, out=out)
     return await run.meter.call("geometry", GEOMETRY_RECONSTRUCT, body, ReconstructResponse)
 
 
@@ -258,7 +274,13 @@ async def centroid_complete(run: Run, args: CentroidArgs) -> MgeOut:
 
 
 async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[int], cap: int) -> list[Track]:
-    """Visible coarse-filter frames (geometry's visibility test), then point-prompted masks at the prompts."""
+    """Visible coarse-filter frames (geometry's visibility test), then the target's mask at the projected prompts.
+
+    Every candidate frame was text-segmented by the coarse filter (cached): frames where no target-class instance
+    holds the prompts (the target is hidden or missed there) get no point prompt, at most MGE_MAX_POINT_PROMPTS
+    do (so a job stays within N + 30 segmented frame-prompt pairs), and a point mask that is not one of the
+    frame's target-class instances (the prompt hit an occluder or a neighbour) is dropped.
+    """
     state = run.state
     if prelim.status != "ok" or prelim.cloud is None or prelim.stats.centroid is None:
         run.fallback("mge_skipped:invalid_preliminary_cloud")
@@ -274,14 +296,32 @@ async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[
         return []
     by_frame = {fv.frame: fv for fv in resp.frames}
     chosen = [f for f in resp.selected if f not in have and by_frame.get(f) and by_frame[f].prompts][:cap]
+    known = await segments(run, chosen, state.threshold)  # coarse frames: already segmented, no new call
+    chosen = [f for f in chosen if _instances_at(known[f], by_frame[f].prompts)][:MGE_MAX_POINT_PROMPTS]
     if not chosen:
         return []
     body = SegmentPointsRequest(scene_id=state.scene.scene_id, use_cache=not state.reference_schedule,
                                 prompts=[PointPrompt(frame=f, points=by_frame[f].prompts) for f in chosen])
     with run.meter.round():
         out = await run.meter.call("vision", VISION_SEGMENT_POINTS, body, SegmentPointsResponse)
-    return [Track(frame=m.frame, box_xyxy=list(m.box_xyxy or [0, 0, 0, 0]), mask=m.mask, instance_id=-1)
-            for m in out.results if m.mask is not None]
+    tracks = {m.frame: Track(frame=m.frame, box_xyxy=list(m.box_xyxy), mask=m.mask, instance_id=-1)
+              for m in out.results
+              if m.mask is not None and m.box_xyxy is not None and _is_class_instance(known[m.frame], m.box_xyxy)}
+    return [tracks[f] for f in sorted(tracks)]
+
+
+def _instances_at(found: FrameInstances, prompts: Sequence[Sequence[float]]) -> list[Instance]:
+    """Target-class instances whose box holds at least half of the point prompts (the projected target)."""
+    def inside(box: Sequence[float], p: Sequence[float]) -> bool:
+        return box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3]
+
+    return [i for i in found.instances if 2 * sum(inside(i.box_xyxy, p) for p in prompts) >= len(prompts)]
+
+
+def _is_class_instance(found: FrameInstances, box: Sequence[float]) -> bool:
+    """A point-prompted mask is kept only if it is one of the frame's target-class instances: a prompt that
+    lands on an occluder or a neighbour yields another object's mask, which would pull the box away."""
+    return any(box_iou(box, i.box_xyxy) >= MGE_CLASS_IOU for i in found.instances)
 
 
 class BBoxArgs(StrictModel):
@@ -310,6 +350,8 @@ async def calculate_bbox(run: Run, args: BBoxArgs) -> BBoxOut:
 
 __all__ = [
     "CLIP_MAX",
+    "MGE_MAX_POINT_PROMPTS",
+    "RECONSTRUCT_OPTIONS",
     "STE_WINDOW",
     "calculate_bbox",
     "centroid_complete",

@@ -213,21 +213,26 @@ async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
         if not found.instances:
             run.fallback(f"no_instance_in_view:{frame}")
             continue
-        marks = [Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances]
-        view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
-            scene_id=state.scene.scene_id, frame=frame, marks=marks, style="marks",
-            out=f"{run.job_dir_ref}/views/marks_{frame:05d}.png"), MarksResponse)
-        mark_id = await select_mark(run, frame, view.image, found)
+        view, mark_id = await mark_target(run, frame, found)
         if mark_id is None:
             run.fallback(f"no_id_in_view:{frame}")
             continue
         inst = next(i for i in found.instances if i.id == mark_id)
         state.reference = track_of(frame, inst)
         state.reference_score = state.scores.get(frame)
-        state.marks_view = view.image
+        state.marks_view = view
         return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances),
-                         marks_view=view.image, tried=tried)
+                         marks_view=view, tried=tried)
     raise PipelineFailure("no_reference_view", "no ranked view holds an instance the VLM accepts", {"tried": tried})
+
+
+async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str, int | None]:
+    """Draw numbered marks on the frame's instances and ask the VLM which is the target: (marks view, id)."""
+    marks = [Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances]
+    view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
+        scene_id=run.state.scene.scene_id, frame=frame, marks=marks, style="marks",
+        out=f"{run.job_dir_ref}/views/marks_{frame:05d}.png"), MarksResponse)
+    return view.image, await select_mark(run, frame, view.image, found)
 
 
 async def select_mark(run: Run, frame: int, image: str, found: FrameInstances) -> int | None:
@@ -271,6 +276,7 @@ def _frame_set(run: Run, handle: str) -> list[int]:
 
 __all__ = [
     "argmax_image_and_seg_id",
+    "mark_target",
     "object_filter",
     "query_parse",
     "read_image_files",

@@ -1,0 +1,130 @@
+"""`make demo`: ground one multiple-instance query on a synthetic 300-frame scene over the public agent API.
+
+Makes (or reuses) the scene under TAB_DATA_DIR (default var/data), starts the local stack with scripts/devstack.py
+(SIMULATED models: the oracle segmenter and the simulated VLM), registers the scene, posts the query, follows the
+job's SSE stream with a progress bar, prints the box, its IoU against the ground truth and the accounting, and
+stops every process it started (also on Ctrl-C or an error). The last stdout line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import httpx
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "scripts"))
+
+from devstack import DevStack, env_ports  # noqa: E402
+
+from tab_eval.metrics import iou_3d  # noqa: E402
+from tab_schemas.agent import JobPublic  # noqa: E402
+from tab_schemas.groundtruth import GroundTruth, ReferringQuery  # noqa: E402
+from tab_sim.generate import generate_scene  # noqa: E402
+from tab_sim.sensor import SensorConfig  # noqa: E402
+
+SCENE_ID = "demo_synth300"
+SEED = 7
+NUM_FRAMES = 300
+REAL_MODELS = """To point the system at real models instead of the simulators:
+  TAB_VISION_BACKENDS=sam3,sam3_tracker,groundingdino   (vision service; weights under the model cache)
+  TAB_VLM_BASE_URL=http://<openai-compatible-server>/v1 TAB_VLM_MODEL=<model name>   (vlm-proxy)
+and start the services without the simulated VLM (see README: configuration)."""
+
+console = Console(stderr=True)
+
+
+def ensure_scene(data_dir: Path) -> Path:
+    """The synthetic scene folder under the data root, generated once (clean sensor, deterministic seed)."""
+    folder = data_dir / "scenes" / SCENE_ID
+    if not (folder / "gt" / "queries.json").is_file():
+        console.print(f"generating synthetic scene {SCENE_ID} ({NUM_FRAMES} frames) under {folder} ...")
+        generate_scene(folder.parent, SCENE_ID, seed=SEED, num_frames=NUM_FRAMES, sensor=SensorConfig.clean(),
+                       progress=True)
+    return folder
+
+
+def pick_query(folder: Path) -> ReferringQuery:
+    """The first query whose target shares its class with another object (a multiple-instance query)."""
+    queries = [ReferringQuery.model_validate(q) for q in json.loads((folder / "gt" / "queries.json").read_text())]
+    return next((q for q in queries if not q.unique), queries[0])
+
+
+def follow(client: httpx.Client, job_id: str) -> None:
+    """Show the job's progress from its SSE stream; the server ends the stream after the job's terminal event."""
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console) as bar:
+        task = bar.add_task("queued", total=1.0)
+        with client.stream("GET", f"/v1/jobs/{job_id}/events", timeout=None) as stream:
+            event = ""
+            for line in stream.iter_lines():
+                if line.startswith("event:"):
+                    event = line[6:].strip()
+                elif line.startswith("data:"):
+                    data = json.loads(line[5:].strip() or "{}")
+                    progress = (data.get("data") or {}).get("progress")
+                    stage = data.get("stage") or event
+                    bar.update(task, description=str(stage), **({"completed": progress} if progress else {}))
+
+
+def main() -> int:
+    data_dir = Path(os.environ.get("TAB_DATA_DIR", REPO / "var" / "data")).resolve()
+    start = time.perf_counter()
+    folder = ensure_scene(data_dir)
+    query = pick_query(folder)
+    gt = GroundTruth.model_validate_json((folder / "gt" / "objects.json").read_text())
+    target = next(o for o in gt.objects if o.id == query.object_id)
+    console.print("[bold yellow]Models are SIMULATED[/]: the oracle segmenter (vision backend 'oracle') and the "
+                  "simulated VLM (tab_sim.vlm) answer from the scene's ground truth.")
+    stack = DevStack(REPO, data_dir, env_ports())
+    console.print("starting the stack (redis, simulated VLM, vision, geometry, vlm-proxy, agent api + worker) ...")
+    try:
+        stack.start()
+        with httpx.Client(base_url=stack.urls["agent"], timeout=60) as client:
+            r = client.post("/v1/scenes", json={"scene_id": SCENE_ID, "path": f"scenes/{SCENE_ID}"})
+            if r.status_code not in (201, 409):
+                r.raise_for_status()
+            console.print(f"query ({'unique' if query.unique else 'multiple instances'}): {query.description!r}")
+            accepted = client.post("/v1/ground", json={"scene_id": SCENE_ID, "query": query.description})
+            accepted.raise_for_status()
+            job_id = accepted.json()["job_id"]
+            follow(client, job_id)
+            job = JobPublic.model_validate(client.get(f"/v1/jobs/{job_id}").json())
+    finally:
+        stack.stop()
+        console.print("stack stopped")
+    if job.result is None:
+        console.print(f"[red]job {job_id} {job.status}: {job.error}")
+        print(json.dumps({"job_id": job_id, "status": str(job.status), "iou": None, "vlm_calls": None,
+                          "vision_frames": None, "wall_s": round(time.perf_counter() - start, 2)}))
+        return 1
+    res = job.result
+    iou = iou_3d(res.aabb.as_list(), [*target.center, *target.size])
+    acc = res.accounting
+    vision_frames = acc.vision.frames - acc.vision.cache_hits
+    console.print(f"box [cx,cy,cz,dx,dy,dz]: {[round(v, 3) for v in res.aabb.as_list()]}")
+    console.print(f"ground truth:            {[round(v, 3) for v in [*target.center, *target.size]]}")
+    console.print(f"IoU vs ground truth: {iou:.3f}   reference frame {res.reference_frame}, mark {res.mark_id}, "
+                  f"STE frames {len(res.ste_frames)}, MGE frames {len(res.mge_frames)}")
+    console.print(f"accounting: {acc.vlm.model_calls} VLM calls ({acc.vlm.images} images, "
+                  f"{acc.vlm.prompt_tokens + acc.vlm.completion_tokens} tokens), {vision_frames} segmented "
+                  f"frame-prompt pairs, {acc.critical_path_rounds} sequential model rounds; job wall {res.wall_s} s")
+    for name in ("box_views", "target_ply", "reference_view", "trace"):
+        if name in res.artifacts:
+            console.print(f"{name:15s} {data_dir / res.artifacts[name]}")
+    console.print(REAL_MODELS)
+    print(json.dumps({"job_id": job_id, "scene_id": SCENE_ID, "query": query.description, "iou": round(iou, 4),
+                      "vlm_calls": acc.vlm.model_calls, "vision_frames": vision_frames,
+                      "wall_s": round(time.perf_counter() - start, 2), "job_wall_s": res.wall_s,
+                      "box": [round(v, 4) for v in res.aabb.as_list()]}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
