@@ -29,7 +29,7 @@ def isolated_settings(redis_url: str, data_root: Path, **overrides: Any) -> Sett
     tag = uuid.uuid4().hex[:10]
     values: dict[str, Any] = {
         "redis_url": redis_url, "key_prefix": f"t{tag}", "queue_name": f"q{tag}", "TAB_DATA_DIR": data_root,
-        "heartbeat_s": 1, "sweep_interval_s": 1, "sweep_abort_wait_s": 0.2, "retry_delay_s": 0.0,
+        "heartbeat_s": 1, "sweep_interval_s": 1, "retry_delay_s": 0.0,
         "sse_keepalive_s": 0.5, "shutdown_grace_s": 0, "replica_backoff_s": 0.5, "tool_attempts": 3,
         "vision_urls": ["http://127.0.0.1:9"], "geometry_urls": ["http://127.0.0.1:9"],
         "vlm_urls": ["http://127.0.0.1:9"],

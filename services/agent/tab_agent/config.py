@@ -48,12 +48,10 @@ class Settings(ServiceSettings):
     sse_keepalive_s: float = Field(default=15.0, gt=0, description="Interval of SSE keep-alive comments.")
     worker_concurrency: int = Field(default=4, ge=1, le=256, description="Jobs one agent-worker runs at once.")
     heartbeat_s: int = Field(
-        default=10, ge=1, description="A running job not heard from for this long is swept (worker presumed dead)."
+        default=10, ge=1,
+        description="A running job not heard from for this long is swept (worker presumed dead), then retried.",
     )
     sweep_interval_s: int = Field(default=5, ge=1, description="How often a worker sweeps for stuck jobs.")
-    sweep_abort_wait_s: float = Field(
-        default=2.0, ge=0, description="How long the sweeper waits for a stuck job's worker to acknowledge."
-    )
     max_attempts: int = Field(default=3, ge=1, le=20, description="Attempts per job (worker loss, tool outage).")
     retry_delay_s: float = Field(default=1.0, ge=0, description="Base delay before a job is retried (with jitter).")
     job_timeout_s: int = Field(default=900, ge=1, description="Longest a job may run before it fails 'timeout'.")

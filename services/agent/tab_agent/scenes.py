@@ -66,9 +66,12 @@ def register_archive(
         shutil.rmtree(dest, ignore_errors=True)
         root.rename(dest)
         (dest / UPLOAD_MARKER).touch()
-        return register_folder(
-            data_root, SceneRegisterRequest(scene_id=scene_id, path=f"{UPLOAD_DIR}/{scene_id}", max_frames=max_frames)
+        metadata = scannet_metadata(dest, scene_id)
+        request = SceneRegisterRequest(
+            scene_id=scene_id, path=f"{UPLOAD_DIR}/{scene_id}", max_frames=max_frames,
+            metadata=None if metadata is None else f"{UPLOAD_DIR}/{scene_id}/{metadata}",
         )
+        return register_folder(data_root, request)
     except SceneReadError as exc:
         shutil.rmtree(dest, ignore_errors=True)
         raise scene_error(exc) from exc
@@ -77,6 +80,18 @@ def register_archive(
         raise
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def scannet_metadata(folder: Path, scene_id: str) -> str | None:
+    """The ScanNet `<scene>.txt` of an uploaded TAB-layout scan registered under another id, if unambiguous.
+
+    The reader looks for `<scene_id>.txt`; an archive of `scene0050_00/` uploaded as `my_room` carries
+    `scene0050_00.txt` instead, the one `.txt` that is neither `intrinsic.txt` nor a numbered pose file.
+    """
+    if (folder / f"{scene_id}.txt").is_file():
+        return None
+    named = [p.name for p in folder.glob("*.txt") if p.stem != "intrinsic" and not p.stem.isdigit()]
+    return named[0] if len(named) == 1 else None
 
 
 def unregister(data_root: Path, scene_id: str) -> None:
@@ -109,4 +124,6 @@ def to_public(data_root: Path, scene: SceneModel) -> ScenePublic:
     )
 
 
-__all__ = ["get_scene", "register_archive", "register_folder", "scene_error", "to_public", "unregister"]
+__all__ = [
+    "get_scene", "register_archive", "register_folder", "scannet_metadata", "scene_error", "to_public", "unregister",
+]

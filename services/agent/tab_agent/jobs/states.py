@@ -6,9 +6,10 @@ from tab_schemas.agent import TERMINAL_STATUSES, JobStatus
 
 _ALLOWED: dict[JobStatus, frozenset[JobStatus]] = {
     JobStatus.queued: frozenset({JobStatus.running, JobStatus.cancelled, JobStatus.failed}),
-    # running -> queued: the job is retried (worker lost, tool outage, worker shutdown)
+    # running -> queued: the job is retried (worker lost, tool outage, worker shutdown);
+    # running -> running: a later attempt takes over from one whose loss was not recorded (its sweeper died)
     JobStatus.running: frozenset(
-        {JobStatus.queued, JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled}
+        {JobStatus.queued, JobStatus.running, JobStatus.succeeded, JobStatus.failed, JobStatus.cancelled}
     ),
     JobStatus.succeeded: frozenset(),
     JobStatus.failed: frozenset(),

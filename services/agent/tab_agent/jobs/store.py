@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+from collections.abc import Callable
 from datetime import UTC, datetime
 from typing import Any
 
@@ -108,13 +109,15 @@ class JobStore:
         target: JobStatus,
         *,
         expect: frozenset[JobStatus] | None = None,
+        where: Callable[[JobPublic], bool] | None = None,
         message: str | None = None,
         data: dict[str, Any] | None = None,
         **fields: Any,
     ) -> JobPublic:
         """Move the job to `target` (refusing illegal moves), set `fields`, and emit the status event atomically.
 
-        `expect` narrows the legal source states further (e.g. cancel only from queued). Raises
+        `expect` narrows the legal source states further (e.g. cancel only from queued) and `where` adds any
+        other condition on the current state (e.g. "still attempt 2"), both checked inside the transaction. Raises
         `JobNotFound`, or `IllegalTransition` from the state machine.
         """
         key = self.keys.job(job_id)
@@ -126,7 +129,7 @@ class JobStore:
                     if not raw:
                         raise JobNotFound(job_id)
                     current = _decode(raw)
-                    if expect is not None and current.status not in expect:
+                    if (expect is not None and current.status not in expect) or (where and not where(current)):
                         raise IllegalTransition(job_id, current.status, target)
                     check_transition(job_id, current.status, target)
                     updates = {"status": target, **fields}

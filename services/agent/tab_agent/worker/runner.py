@@ -4,6 +4,10 @@ Every outcome becomes exactly one terminal transition (or a requeue): a box -> s
 failed with its code; `JobCancelled` or the cancel flag -> cancelled; a tool outage -> retried, then failed
 `tool_unavailable`; a timeout -> failed `timeout`; any other exception -> failed `internal_error`, and the
 worker carries on. A heartbeat refreshes the saq job while the pipeline runs, so only a dead worker is swept.
+
+Each attempt writes the public state only while it is the job's current attempt (`attempts` in the state
+equals its saq attempt), so an attempt whose worker was presumed dead and swept can never end, or requeue, the
+attempt that replaced it; it notices at its next heartbeat and stops.
 """
 
 from __future__ import annotations
@@ -28,13 +32,14 @@ from tab_agent.pipeline.api import JobCancelled, JobContext, PipelineFailure, To
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes
 from tab_common.logging import job_id_var
-from tab_schemas.agent import GroundRequest, GroundResult, JobStatus
+from tab_schemas.agent import GroundRequest, GroundResult, JobPublic, JobStatus
 from tab_schemas.common import ErrorBody
 
 log = logging.getLogger(__name__)
 
 Pipeline = Callable[[GroundRequest, JobContext], Awaitable[GroundResult]]
 RUNNING = frozenset({JobStatus.running})
+CLAIMABLE = frozenset({JobStatus.queued, JobStatus.running})
 
 
 @dataclass
@@ -55,6 +60,10 @@ class JobTimedOut(Exception):
     """The pipeline ran past `job_timeout_s`."""
 
 
+class Superseded(Exception):
+    """This attempt was swept (its worker presumed dead) and the job now belongs to a later one."""
+
+
 def load_pipeline(spec: str) -> Pipeline:
     """Import `module:function`; fails at worker start, not at the first job."""
     module_name, _, attr = spec.partition(":")
@@ -71,11 +80,27 @@ async def run_job(ctx: dict[str, Any], *, job_id: str) -> str:
         job_id_var.reset(token)
 
 
+def claimable(attempt: int) -> Callable[[JobPublic], bool]:
+    """Queued, or still `running` for an earlier attempt whose loss the sweeper could not record."""
+
+    def check(job: JobPublic) -> bool:
+        return job.status == JobStatus.queued or job.attempts < attempt
+
+    return check
+
+
+def owned_by(attempt: int) -> Callable[[JobPublic], bool]:
+    def check(job: JobPublic) -> bool:
+        return job.attempts == attempt
+
+    return check
+
+
 async def _run(state: WorkerState, saq_job: Job, job_id: str) -> str:
     try:
         job = await state.store.transition(
-            job_id, JobStatus.running, expect=frozenset({JobStatus.queued}), attempts=saq_job.attempts,
-            started_at=datetime.now(UTC), stage=None, progress=0.0, error=None,
+            job_id, JobStatus.running, expect=CLAIMABLE, where=claimable(saq_job.attempts),
+            attempts=saq_job.attempts, started_at=datetime.now(UTC), stage=None, progress=0.0, error=None,
         )
     except (IllegalTransition, JobNotFound) as exc:
         log.info("job not run: %s", exc)
@@ -100,6 +125,9 @@ async def _run(state: WorkerState, saq_job: Job, job_id: str) -> str:
         return await done.fail(ErrorBody(code=code, message=str(exc), details=details))
     except JobTimedOut as exc:
         return await done.fail(ErrorBody(code="timeout", message=str(exc)))
+    except Superseded as exc:
+        log.warning("attempt stopped: %s", exc)
+        return "superseded"
     except asyncio.CancelledError:
         await asyncio.shield(done.requeue("worker stopping; job requeued"))
         raise
@@ -122,6 +150,9 @@ async def _supervise(state: WorkerState, saq_job: Job, ctx: WorkerJobContext, re
                 finished, _ = await asyncio.wait({task}, timeout=interval)
                 if finished:
                     return task.result()
+                current = await state.store.get(ctx.job_id)
+                if current.status != JobStatus.running or current.attempts != saq_job.attempts:
+                    raise Superseded(f"job {ctx.job_id} attempt {saq_job.attempts} was taken over")
                 await saq_job.update()
                 if await state.store.cancel_requested(ctx.job_id):
                     raise JobCancelled(f"job {ctx.job_id} was cancelled while running")
@@ -155,8 +186,8 @@ class _Finisher:
             await self.ctx.emit("error", message=fields["error"].message, data=fields["error"].model_dump())
         try:
             await self.store.transition(
-                self.ctx.job_id, target, expect=RUNNING, message=message, timings=timings,
-                accounting=self.ctx.accounting, **fields,
+                self.ctx.job_id, target, expect=RUNNING, where=owned_by(self.saq_job.attempts), message=message,
+                timings=timings, accounting=self.ctx.accounting, **fields,
             )
         except (IllegalTransition, JobNotFound) as exc:
             log.warning("job outcome not recorded: %s", exc)
@@ -171,8 +202,8 @@ class _Finisher:
     async def requeue(self, message: str) -> None:
         try:
             await self.store.transition(
-                self.ctx.job_id, JobStatus.queued, expect=RUNNING, message=message, stage=None,
-                accounting=self.ctx.accounting,
+                self.ctx.job_id, JobStatus.queued, expect=RUNNING, where=owned_by(self.saq_job.attempts),
+                message=message, stage=None, accounting=self.ctx.accounting,
             )
         except (IllegalTransition, JobNotFound) as exc:
             log.warning("job requeue not recorded: %s", exc)

@@ -1,0 +1,109 @@
+"""Two real uvicorn replicas behind the agent's client: load is shared, a stopped or 429 replica costs no call."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+from collections import Counter
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+import uvicorn
+from fastapi import FastAPI
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel
+
+from tab_agent.clients.tools import ToolClientPool
+from tests.agent.helpers import isolated_settings
+
+
+class Echo(BaseModel):
+    n: int
+
+
+class Answer(BaseModel):
+    n: int
+    replica: str
+
+
+def _stub(name: str, hits: Counter[str], busy: bool = False) -> FastAPI:
+    app = FastAPI()
+
+    @app.post("/v1/echo", response_model=Answer)
+    async def echo(body: Echo) -> Answer | JSONResponse:
+        hits[name] += 1
+        if busy:
+            envelope = {"error": {"code": "busy", "message": "queue full", "details": {}}}
+            return JSONResponse(envelope, status_code=429, headers={"Retry-After": "30"})
+        await asyncio.sleep(0.05)
+        return Answer(n=body.n, replica=name)
+
+    return app
+
+
+@asynccontextmanager
+async def _serve(app: FastAPI) -> AsyncIterator[tuple[str, uvicorn.Server]]:
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
+    task = asyncio.create_task(server.serve(sockets=[sock]))
+    while not server.started:
+        await asyncio.sleep(0.01)
+    try:
+        yield f"http://127.0.0.1:{sock.getsockname()[1]}", server
+    finally:
+        server.should_exit = True
+        await task
+
+
+@asynccontextmanager
+async def _pool(urls: list[str], tmp_path: Path) -> AsyncIterator[ToolClientPool]:
+    settings = isolated_settings("redis://127.0.0.1:9/0", tmp_path, vision_urls=urls, tool_attempts=4,
+                                 replica_backoff_s=5.0)
+    pool = ToolClientPool(settings)
+    try:
+        yield pool
+    finally:
+        await pool.aclose()
+
+
+async def test_burst_is_spread_over_both_replicas(tmp_path: Path) -> None:
+    hits: Counter[str] = Counter()
+    async with _serve(_stub("a", hits)) as (a, _), _serve(_stub("b", hits)) as (b, _), _pool([a, b], tmp_path) as pool:
+        answers = await asyncio.gather(*(pool.services["vision"].call("/v1/echo", Echo(n=i), Answer)
+                                         for i in range(40)))
+    assert sorted(x.n for x in answers) == list(range(40))
+    assert hits["a"] + hits["b"] == 40 and min(hits["a"], hits["b"]) >= 15, hits
+
+
+async def test_replica_stopped_mid_burst_loses_no_call(tmp_path: Path) -> None:
+    hits: Counter[str] = Counter()
+
+    async def stop_after(server: uvicorn.Server, served: int) -> None:
+        while hits["a"] < served:
+            await asyncio.sleep(0.005)
+        server.should_exit = True
+
+    async with _serve(_stub("a", hits)) as (a, server_a), _serve(_stub("b", hits)) as (b, _), \
+            _pool([a, b], tmp_path) as pool:
+        vision = pool.services["vision"]
+        stopper = asyncio.create_task(stop_after(server_a, 5))
+        answers = await asyncio.gather(*(vision.call("/v1/echo", Echo(n=i), Answer) for i in range(40)))
+        await stopper
+        after = await asyncio.gather(*(vision.call("/v1/echo", Echo(n=i), Answer) for i in range(10)))
+    assert sorted(x.n for x in answers) == list(range(40))
+    assert 5 <= Counter(x.replica for x in answers)["a"] < 40
+    assert {x.replica for x in after} == {"b"}
+
+
+async def test_replica_answering_429_is_backed_off(tmp_path: Path) -> None:
+    hits: Counter[str] = Counter()
+    async with _serve(_stub("busy", hits, busy=True)) as (busy, _), _serve(_stub("ok", hits)) as (ok, _), \
+            _pool([busy, ok], tmp_path) as pool:
+        vision = pool.services["vision"]
+        answers = [await vision.call("/v1/echo", Echo(n=i), Answer) for i in range(10)]
+        skipped = pool.services["vision"].replicas.replicas[0]
+    assert {x.replica for x in answers} == {"ok"}
+    assert hits["busy"] == 1 and hits["ok"] == 10, hits
+    assert skipped.url == busy and skipped.backoff_until > 0
