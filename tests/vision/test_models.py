@@ -17,9 +17,11 @@ from transformers.models.sam.modeling_sam import SamImageSegmentationOutput
 from transformers.models.sam3.modeling_sam3 import Sam3ImageSegmentationOutput
 
 from tab_scenes.store import load_scene
+from tab_schemas.vision import PointPrompt, SegmentPointsRequest
 from tab_vision.backends.base import FrameInput, PointQuery
 from tab_vision.backends.hf import GroundingDinoBackend, Sam3TextBackend, SamBackend
 from tab_vision.backends.registry import BackendRegistry
+from tab_vision.service import VisionService
 from tests.vision.conftest import AppFactory
 from tests.vision.scenes import MINI_ID
 
@@ -149,3 +151,48 @@ async def test_each_model_backend_serves_over_http(
     assert det.status_code == 200 and len(det.json()["results"]) == 2
     assert all(r.status_code == 200 and len(r.json()["results"]) == 2 for r in pts.values())
     assert ready.status_code == 200 and len(ready.json()["checks"]) == 5
+
+
+@pytest.mark.parametrize("name", ["sam3_tracker", "sam"])
+def test_prompts_on_one_frame_share_one_vision_encoder_pass(
+    tiny_registry: BackendRegistry, mini_root: Path, name: str
+) -> None:
+    backend = tiny_registry.pointer(name)
+    (frame0, frame1) = _frames(mini_root)
+    queries = [PointQuery(points=[(50.0, 150.0)], labels=[1]), PointQuery(points=[(240.0, 150.0)], labels=[1]),
+               PointQuery(points=[(130.0, 150.0), (30.0, 30.0)], labels=[1, 0]),
+               PointQuery(box_xyxy=(160.0, 120.0, 260.0, 200.0)), PointQuery(points=[(60.0, 190.0)], labels=[1])]
+    frames = [frame0, frame0, frame0, frame0, frame1]
+    passes: list[int] = []
+    hook = backend.model.vision_encoder.register_forward_hook(lambda *_: passes.append(1))
+    try:
+        batched = backend.segment_points(frames, queries)
+        assert len(passes) == 1  # two frames, five prompts of three shapes: one encoder pass for the call
+        alone = [backend.segment_points([f], [q])[0] for f, q in zip(frames, queries, strict=True)]
+    finally:
+        hook.remove()
+    assert len(passes) == 1 + len(queries) and len(batched) == len(queries)
+    assert all(d is not None for d in batched)  # the tiny models (seeded) predict a non-empty mask for each
+    assert not np.array_equal(batched[0].mask, batched[1].mask)  # one mask per prompt, not one per frame
+    for got, want in zip(batched, alone, strict=True):  # batching changes the work, not the answers
+        assert got is not None and want is not None and got.mask.shape == (H, W) and got.mask.dtype == bool
+        assert got.score == pytest.approx(want.score, abs=1e-4)
+        assert (got.mask ^ want.mask).sum() <= 0.001 * got.mask.size
+
+
+def test_service_sends_a_frames_prompts_in_one_call_even_with_batch_size_one(
+    tiny_registry: BackendRegistry, mini_root: Path
+) -> None:
+    service = VisionService(mini_root, tiny_registry, batch_size=1)
+    backend = tiny_registry.pointer("sam3_tracker")
+    req = SegmentPointsRequest(scene_id=MINI_ID, backend="sam3_tracker", use_cache=False, prompts=[
+        PointPrompt(frame=0, points=[[50, 150]]), PointPrompt(frame=1, points=[[240, 150]]),
+        PointPrompt(frame=0, box_xyxy=[160, 120, 260, 200])])
+    passes: list[int] = []
+    hook = backend.model.vision_encoder.register_forward_hook(lambda *_: passes.append(1))
+    try:
+        res = service.segment_points(req)
+    finally:
+        hook.remove()
+    assert len(passes) == 2 and (res.accounting.model_calls, res.accounting.images) == (2, 2)
+    assert [r.frame for r in res.results] == [0, 1, 0] and all(r.mask for r in res.results)

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 
-from tab_schemas.groundtruth import GroundTruth
+from tab_scenes.groundtruth import load_ground_truth, load_instance_mask, load_visible
 from tab_schemas.scene import SceneModel
 from tab_sim.generate import MIN_VISIBLE_PIXELS
 from tab_vision.backends.base import FrameInput, PointQuery
@@ -16,9 +14,8 @@ from tab_vision.backends.oracle import OracleBackend, OracleConfig
 
 
 def test_text_and_point_prompts_on_the_clean_synthetic_scene(synthetic_root: Path, synth_clean: SceneModel) -> None:
-    gt_dir = synthetic_root / synth_clean.ground_truth
-    gt = GroundTruth.model_validate_json((gt_dir / "objects.json").read_text())
-    visible = json.loads((gt_dir / "visible.json").read_text())
+    gt = load_ground_truth(synthetic_root, synth_clean)
+    visible = load_visible(synthetic_root, synth_clean)
     label_of = {o.id: o.label for o in gt.objects}
     oracle = OracleBackend(OracleConfig(min_pixels=MIN_VISIBLE_PIXELS))
     frames = [FrameInput(synthetic_root, synth_clean, synth_clean.frames[i]) for i in range(0, 60, 6)]
@@ -26,9 +23,9 @@ def test_text_and_point_prompts_on_the_clean_synthetic_scene(synthetic_root: Pat
     checked = 0
     for cls in classes:
         for frame, dets in zip(frames, oracle.segment(frames, f"the {cls}s", 0.5, True), strict=True):
-            inst = cv2.imread(str(gt_dir / "instances" / f"{frame.record.name}.png"), cv2.IMREAD_UNCHANGED)
+            inst = load_instance_mask(synthetic_root, synth_clean, frame.record)
             found = sorted(int(np.unique(inst[d.mask])[0]) - 1 for d in dets)
-            assert found == sorted(i for i in visible[str(frame.record.index)] if label_of[i] == cls)
+            assert found == sorted(i for i in visible[frame.record.index] if label_of[i] == cls)
             checked += len(found)
             for d, oid in zip(dets, found, strict=True):
                 ys, xs = np.nonzero(inst == oid + 1)

@@ -31,11 +31,13 @@ def _timed(fn: Callable[[], object]) -> float:
     return time.perf_counter() - start
 
 
-def _point_request(backend: str, frames: int) -> SegmentPointsRequest:
+def _point_request(backend: str, frames: int, per_frame: int = 1) -> SegmentPointsRequest:
+    """One prompt per frame on an object's centre, plus `per_frame - 1` more at other pixels of that frame."""
     prompts = []
     for i in range(frames):
         x1, y1, x2, y2 = LAYOUT[i % len(LAYOUT)][4 if i % 3 == 2 else 0]
-        prompts.append(PointPrompt(frame=i, points=[[(x1 + x2) / 2 * SCALE, (y1 + y2) / 2 * SCALE]]))
+        cx, cy = (x1 + x2) / 2 * SCALE, (y1 + y2) / 2 * SCALE
+        prompts.extend(PointPrompt(frame=i, points=[[cx + 16 * k, cy]]) for k in range(per_frame))
     return SegmentPointsRequest(scene_id=SCENE, prompts=prompts, backend=backend, use_cache=False)
 
 
@@ -56,6 +58,9 @@ def run(frames: int, model_frames: int, batch_size: int, root: Path) -> dict[str
     fps["oracle_points"] = frames / _timed(lambda: service.segment_points(_point_request("oracle", frames)))
     for name in ("sam3_tracker", "sam"):
         fps[name] = model_frames / _timed(lambda n=name: service.segment_points(_point_request(n, model_frames)))
+    # prompts share their frame's encoder pass, so three prompts per frame cost little more than one
+    fps["sam3_tracker_3_prompts"] = model_frames / _timed(
+        lambda: service.segment_points(_point_request("sam3_tracker", model_frames, per_frame=3)))
     sam3 = SegmentRequest(scene_id=SCENE, frames=few, prompt="chair", threshold=0.0, backend="sam3", use_cache=False)
     fps["sam3"] = model_frames / _timed(lambda: service.segment(sam3))
     gd = DetectRequest(scene_id=SCENE, frames=few, prompt="chair", threshold=0.0, backend="groundingdino",

@@ -1,7 +1,8 @@
 """Per-frame result cache on the shared volume: `cache/vision/<scene>/<backend>/<kind>/<frame>/<key>.json`.
 
-The key hashes (model, prompt, threshold, extra prompt data), so the same frame is never segmented twice for
-the same question, across jobs and replicas. Mask PNGs are written before the JSON entry and every write is
+The key hashes (backend identity, prompt, threshold, extra prompt data), so the same frame is never segmented
+twice for the same question, across jobs and replicas, and answers of differently configured backends (other
+weights, other oracle imperfections) never mix. Mask PNGs are written before the JSON entry and every write is
 atomic (temp file + rename), so a reader that sees an entry also sees its masks; concurrent writers of one
 key write identical bytes.
 """

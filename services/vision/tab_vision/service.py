@@ -17,6 +17,7 @@ from prometheus_client import Counter, Histogram
 
 from tab_common.artifacts import atomic_write_bytes, resolve_ref, to_ref
 from tab_common.errors import InvalidInput, NotFound
+from tab_scenes.errors import SceneReadError
 from tab_scenes.io import FrameReadError
 from tab_scenes.store import SceneNotFound, load_scene
 from tab_schemas.common import ModelAccounting
@@ -35,7 +36,6 @@ from tab_schemas.vision import (
     SegmentResponse,
 )
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery
-from tab_vision.backends.oracle import GroundTruthMissing
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.cache import CACHE_DIR, CacheEntry, ResultCache, cache_key
 from tab_vision.marks import MarkSpec, render_marks
@@ -52,6 +52,16 @@ T = TypeVar("T")
 
 def _batches(items: Sequence[T], size: int) -> list[Sequence[T]]:
     return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def frame_batches(frames: Sequence[int], todo: Sequence[int], size: int) -> list[list[int]]:
+    """`todo` prompt positions in batches of at most `size` distinct frames, a frame's prompts all in one batch
+    (a point-prompt model encodes each frame of a batch once, however many prompts it has)."""
+    by_frame: dict[int, list[int]] = {}
+    for i in todo:
+        by_frame.setdefault(frames[i], []).append(i)
+    groups = list(by_frame.values())
+    return [[i for g in groups[k : k + size] for i in g] for k in range(0, len(groups), size)]
 
 
 def norm_prompt(prompt: str) -> str:
@@ -97,8 +107,8 @@ class VisionService:
             result = fn()
         except FrameReadError as exc:
             raise InvalidInput(str(exc), code="image_unreadable") from exc
-        except GroundTruthMissing as exc:
-            raise InvalidInput(str(exc), code="ground_truth_missing") from exc
+        except SceneReadError as exc:
+            raise InvalidInput(exc.message, code=exc.code, details=exc.details) from exc
         MODEL_SECONDS.labels(backend_name, endpoint).observe(time.perf_counter() - start)
         FRAMES.labels(backend_name, endpoint).inc(n_frames)
         return result
@@ -162,7 +172,7 @@ class VisionService:
         backend = self.registry.segmenter(req.backend)
         frames = self.frames(self.scene(req.scene_id), req.frames)
         prompt = " ".join(req.prompt.split())
-        key = cache_key(model=backend.model_id, prompt=norm_prompt(prompt), threshold=req.threshold)
+        key = cache_key(backend=backend.identity, prompt=norm_prompt(prompt), threshold=req.threshold)
         with_masks = not req.presence_only
 
         def run(batch: Sequence[FrameInput]) -> list[list[Detection]]:
@@ -181,7 +191,7 @@ class VisionService:
         backend = self.registry.detector(req.backend)
         frames = self.frames(self.scene(req.scene_id), req.frames)
         prompt = " ".join(req.prompt.split())
-        key = cache_key(model=backend.model_id, prompt=norm_prompt(prompt), threshold=req.threshold,
+        key = cache_key(backend=backend.identity, prompt=norm_prompt(prompt), threshold=req.threshold,
                         text_threshold=req.text_threshold)
 
         def run(batch: Sequence[FrameInput]) -> list[list[Detection]]:
@@ -202,7 +212,7 @@ class VisionService:
                        box_xyxy=tuple(p.box_xyxy) if p.box_xyxy is not None else None)  # type: ignore[arg-type]
             for p in req.prompts
         ]
-        keys = [cache_key(model=backend.model_id, points=q.points, labels=q.labels, box=q.box_xyxy) for q in queries]
+        keys = [cache_key(backend=backend.identity, points=q.points, labels=q.labels, box=q.box_xyxy) for q in queries]
         work = _Work()
         answers: dict[int, tuple[Instance | None, bool]] = {}
         todo: list[int] = []
@@ -216,12 +226,13 @@ class VisionService:
                 todo.append(i)
                 if req.use_cache:
                     CACHE_LOOKUPS.labels("segment_points", "miss").inc()
-        for batch in _batches(todo, self.batch_size):
+        for batch in frame_batches([f.record.index for f in frames], todo, self.batch_size):
             bf, bq = [frames[i] for i in batch], [queries[i] for i in batch]
-            dets = self._call(backend.name, "segment_points", len(batch),
+            n_images = len({f.record.index for f in bf})
+            dets = self._call(backend.name, "segment_points", n_images,
                               lambda bf=bf, bq=bq: backend.segment_points(bf, bq))
             work.model_calls += 1
-            work.computed += len(batch)
+            work.computed += n_images
             for i, d in zip(batch, dets, strict=True):
                 entry = self._entry(frames[i], backend.name, "points", keys[i], [d] if d is not None else [], True)
                 answers[i] = (entry.instances[0] if entry.instances else None, False)
@@ -266,4 +277,4 @@ def _png(rgb: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-__all__ = ["CACHE_LOOKUPS", "VisionService", "norm_prompt"]
+__all__ = ["CACHE_LOOKUPS", "VisionService", "frame_batches", "norm_prompt"]

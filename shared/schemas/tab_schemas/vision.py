@@ -153,6 +153,9 @@ class BackendInfo(StrictModel):
     name: str
     kind: Literal["segment", "segment_points", "detect"]
     model: str
+    identity: str | None = Field(
+        default=None, description="What the result cache keys on: weights revision and output-changing settings."
+    )
     device: str
     dtype: str
     ready: bool

@@ -64,11 +64,17 @@ class Detection:
 
 @runtime_checkable
 class Backend(Protocol):
-    """Identity and lifecycle every backend has; `kinds` lists the endpoints it serves."""
+    """Identity and lifecycle every backend has; `kinds` lists the endpoints it serves.
+
+    `identity` is a stable string covering everything that changes the backend's answers (weights revision and
+    output-shaping settings; not device or dtype): the result cache keys on it, so two backends share cache
+    entries exactly when they would answer alike.
+    """
 
     name: str
     kinds: tuple[BackendKind, ...]
     model_id: str
+    identity: str
     device: str
     dtype: str
 

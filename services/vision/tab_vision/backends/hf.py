@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
-from tab_vision.backends.loader import Placement, load_pretrained
+from tab_vision.backends.loader import Placement, load_pretrained, weights_fingerprint
 from tab_vision.postprocess import box_iou_matrix, greedy_nms, mask_iou_matrix
 
 _WARMUP_HW = (240, 320)
@@ -38,6 +38,8 @@ class _HFBackend:
     name: str
     kinds: tuple[BackendKind, ...]
     model_cls_name: str
+    # attributes that change this backend's answers, so they enter its identity (and the cache key)
+    output_settings: tuple[str, ...] = ()
 
     def __init__(self, source: str, placement: Placement, *, dedupe_iou: float = 0.7, mask_threshold: float = 0.5,
                  local_files_only: bool = False) -> None:
@@ -52,6 +54,8 @@ class _HFBackend:
         self.model, self.processor = load_pretrained(
             getattr(transformers, self.model_cls_name), source, placement, local_files_only=local_files_only
         )
+        settings = "".join(f"|{k}={getattr(self, k)}" for k in self.output_settings)
+        self.identity = f"{self.name}:{self.model_cls_name}@{weights_fingerprint(source)}{settings}"
         self._lock = threading.Lock()
 
     def _to_device(self, inputs: Any) -> dict[str, Any]:
@@ -78,6 +82,7 @@ class Sam3TextBackend(_HFBackend):
     name = "sam3"
     kinds: tuple[BackendKind, ...] = ("segment",)
     model_cls_name = "Sam3Model"
+    output_settings = ("mask_threshold", "dedupe_iou")
 
     def segment(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
@@ -122,45 +127,71 @@ class Sam3TextBackend(_HFBackend):
 
 
 class _PointBackend(_HFBackend):
-    """Point/box prompts; prompts are grouped by shape so one forward pass serves a batch of frames."""
+    """Point/box prompts: each distinct frame of a call is encoded once (one vision-encoder pass for all of
+    them), then every frame's prompts of one shape go through the prompt encoder and mask decoder together."""
 
     kinds: tuple[BackendKind, ...] = ("segment_points",)
 
     def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
+        slots: dict[tuple[str, int], int] = {}
+        unique: list[FrameInput] = []
+        groups: dict[tuple[int, int, bool], list[int]] = {}
+        for i, (f, q) in enumerate(zip(frames, queries, strict=True)):
+            key = (f.scene.scene_id, f.record.index)
+            if key not in slots:
+                slots[key] = len(unique)
+                unique.append(f)
+            groups.setdefault((slots[key], len(q.points), q.box_xyxy is not None), []).append(i)
+        inputs = self.processor(images=self._images(unique), return_tensors="pt")
+        embeddings = self._embed(inputs["pixel_values"])
         out: list[Detection | None] = [None] * len(queries)
-        groups: dict[tuple[bool, bool], list[int]] = {}
-        for i, q in enumerate(queries):
-            groups.setdefault((bool(q.points), q.box_xyxy is not None), []).append(i)
-        for (has_points, has_box), idx in groups.items():
-            images = [frames[i].image for i in idx]
-            kwargs: dict[str, Any] = {}
-            if has_points:
-                kwargs["input_points"] = [[[list(p) for p in queries[i].points]] for i in idx]
-                kwargs["input_labels"] = [[list(queries[i].labels)] for i in idx]
-            if has_box:
-                kwargs["input_boxes"] = [[list(queries[i].box_xyxy or ())] for i in idx]
-            inputs = self.processor(images=images, return_tensors="pt", **kwargs)
-            outputs = self._forward(**self._to_device(inputs), multimask_output=False)
-            for i, det in zip(idx, self.postprocess(outputs, inputs), strict=True):
+        for (slot, _, _), idx in groups.items():
+            sizes = {k: inputs[k][slot : slot + 1] for k in ("original_sizes", "reshaped_input_sizes") if k in inputs}
+            prompts = self._prompt_inputs([queries[i] for i in idx], sizes)
+            outputs = self._forward(image_embeddings=self._select(embeddings, slot), **self._to_device(prompts),
+                                    multimask_output=False)
+            for i, det in zip(idx, self.postprocess(outputs, sizes), strict=True):
                 out[i] = det
         return out
 
-    def postprocess(self, outputs: Any, inputs: Any) -> list[Detection | None]:
-        """One mask per image: logits upsampled to the original size, binarised at 0 (p = 0.5).
+    def _embed(self, pixel_values: torch.Tensor) -> Any:
+        """The vision encoder's output for a batch of images (a tensor or a list of feature maps per model)."""
+        pixels = pixel_values.to(self.placement.device, dtype=self.placement.dtype)
+        with self._lock, torch.inference_mode():
+            return self.model.get_image_embeddings(pixels)
 
-        The score is the model's predicted IoU of its mask, clipped to [0, 1].
+    @staticmethod
+    def _select(embeddings: Any, slot: int) -> Any:
+        if isinstance(embeddings, torch.Tensor):
+            return embeddings[slot : slot + 1]
+        return [e[slot : slot + 1] for e in embeddings]
+
+    def _prompt_inputs(self, queries: Sequence[PointQuery], sizes: dict[str, torch.Tensor]) -> dict[str, Any]:
+        """Prompt tensors of one image with one mask per query, normalised by the processor."""
+        kwargs: dict[str, Any] = {}
+        if queries[0].points:
+            kwargs["input_points"] = [[[list(p) for p in q.points] for q in queries]]
+            kwargs["input_labels"] = [[list(q.labels) for q in queries]]
+        if queries[0].box_xyxy is not None:
+            kwargs["input_boxes"] = [[list(q.box_xyxy or ()) for q in queries]]
+        return dict(self.processor(original_sizes=sizes["original_sizes"], return_tensors="pt", **kwargs))
+
+    def postprocess(self, outputs: Any, sizes: Any) -> list[Detection | None]:
+        """One mask per (image, prompt), image-major: logits upsampled to the original size, binarised at 0
+        (p = 0.5). The score is the model's predicted IoU of its mask, clipped to [0, 1].
         """
-        masks = self._post_process_masks(outputs.pred_masks.float().cpu(), inputs)
+        masks = self._post_process_masks(outputs.pred_masks.float().cpu(), sizes)
         scores = outputs.iou_scores.float().clamp(0, 1).cpu().numpy()
         dets: list[Detection | None] = []
         for b, m in enumerate(masks):
-            mask = m[0, 0].bool().numpy()
-            box = box_of_mask(mask)
-            dets.append(None if box is None else Detection(score=float(scores[b, 0, 0]), box_xyxy=box, mask=mask))
+            for p in range(m.shape[0]):
+                mask = m[p, 0].bool().numpy()
+                box = box_of_mask(mask)
+                dets.append(None if box is None else Detection(score=float(scores[b, p, 0]), box_xyxy=box, mask=mask))
         return dets
 
-    def _post_process_masks(self, pred_masks: torch.Tensor, inputs: Any) -> list[torch.Tensor]:
-        return self.processor.post_process_masks(pred_masks, inputs["original_sizes"], mask_threshold=0.0)
+    def _post_process_masks(self, pred_masks: torch.Tensor, sizes: Any) -> list[torch.Tensor]:
+        return self.processor.post_process_masks(pred_masks, sizes["original_sizes"], mask_threshold=0.0)
 
     def warmup(self) -> None:
         frame = np.zeros((*_WARMUP_HW, 3), dtype=np.uint8)
@@ -182,9 +213,25 @@ class SamBackend(_PointBackend):
     name = "sam"
     model_cls_name = "SamModel"
 
-    def _post_process_masks(self, pred_masks: torch.Tensor, inputs: Any) -> list[torch.Tensor]:
+    def _prompt_inputs(self, queries: Sequence[PointQuery], sizes: dict[str, torch.Tensor]) -> dict[str, Any]:
+        """Prompts in the resized image's pixels (longest side = the encoder's input), as SamProcessor scales them.
+
+        SamProcessor only scales prompts together with an image; the image is already encoded, so the scale
+        comes from its `reshaped_input_sizes` instead of preprocessing it again.
+        """
+        (oh, ow), (rh, rw) = sizes["original_sizes"][0].tolist(), sizes["reshaped_input_sizes"][0].tolist()
+        scale = torch.tensor([rw / ow, rh / oh])
+        out: dict[str, Any] = {}
+        if queries[0].points:
+            out["input_points"] = torch.tensor([[q.points for q in queries]], dtype=torch.float32) * scale
+            out["input_labels"] = torch.tensor([[q.labels for q in queries]], dtype=torch.int64)
+        if queries[0].box_xyxy is not None:
+            out["input_boxes"] = torch.tensor([[q.box_xyxy for q in queries]], dtype=torch.float32) * scale.repeat(2)
+        return out
+
+    def _post_process_masks(self, pred_masks: torch.Tensor, sizes: Any) -> list[torch.Tensor]:
         return self.processor.post_process_masks(
-            pred_masks, inputs["original_sizes"], inputs["reshaped_input_sizes"], mask_threshold=0.0
+            pred_masks, sizes["original_sizes"], sizes["reshaped_input_sizes"], mask_threshold=0.0
         )
 
 
@@ -194,6 +241,7 @@ class GroundingDinoBackend(_HFBackend):
     name = "groundingdino"
     kinds: tuple[BackendKind, ...] = ("detect",)
     model_cls_name = "GroundingDinoForObjectDetection"
+    output_settings = ("dedupe_iou",)
 
     def detect(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float

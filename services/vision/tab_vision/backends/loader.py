@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -52,4 +54,26 @@ def load_pretrained(
     return model, processor
 
 
-__all__ = ["Placement", "load_pretrained", "resolve_placement"]
+def weights_fingerprint(source: str) -> str:
+    """Digest of the names and bytes of the model folder's files: the weights' revision wherever they live.
+
+    Content, not path, so replicas holding the same weights at different paths (or a local copy of a hub
+    snapshot) share cache entries. A hub id resolves to its downloaded snapshot folder, which loading has just
+    filled, so no network is needed. Hashing reads the files once at start-up (about a second per GB).
+    """
+    folder = Path(source)
+    if not folder.is_dir():
+        from transformers.utils import cached_file
+
+        config = cached_file(source, "config.json", local_files_only=True)
+        if config is None:
+            raise FileNotFoundError(f"no cached snapshot of {source}")
+        folder = Path(config).parent
+    digest = hashlib.sha256()
+    for path in sorted(p for p in folder.iterdir() if p.is_file() and not p.name.startswith(".")):
+        with path.open("rb") as fh:
+            digest.update(path.name.encode() + b"\0" + hashlib.file_digest(fh, "sha256").digest())
+    return digest.hexdigest()[:16]
+
+
+__all__ = ["Placement", "load_pretrained", "resolve_placement", "weights_fingerprint"]

@@ -1,30 +1,34 @@
 """SIMULATOR backend (not a model): answers segmentation, points and detection from ground-truth instance masks.
 
-It reads a scene's `gt/` folder (objects.json, instances/NNNNN.png with pixel = object id + 1) and degrades the
-truth in configurable, seeded ways (erosion/dilation, spill into touching instances, missed instances, false
-positives, score jitter), deterministic per (scene, frame, prompt). A latency model lets benchmarks stand in
-for a GPU: `batch_cost_s + frame_cost_s * frames` per call.
+It reads a scene's ground truth through `tab_scenes.groundtruth` (objects and uint16 instance masks, pixel =
+object id + 1) and degrades the truth in configurable, seeded ways (erosion/dilation, spill into touching
+instances, missed instances, false positives, score jitter), deterministic per (scene, frame, prompt). Its
+`identity` hashes those settings, so the result cache never serves one configuration's answers to another.
+A latency model lets benchmarks stand in for a GPU: `batch_cost_s + frame_cost_s * frames` per call.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
 import re
+import threading
 import time
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 
 import cv2
 import numpy as np
 
+from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_schemas.groundtruth import GroundTruth
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
 
-
-class GroundTruthMissing(LookupError):
-    """The scene has no ground-truth instance masks, so the oracle cannot answer for it."""
+# Fields of OracleConfig that only delay answers; every other field changes them and so enters the identity.
+_LATENCY_FIELDS = frozenset({"batch_cost_s", "frame_cost_s"})
+_MASK_CACHE_SIZE = 256
 
 
 @dataclass(frozen=True)
@@ -78,17 +82,11 @@ def _rng(*parts: object) -> np.random.Generator:
     return np.random.default_rng(int.from_bytes(digest[:8], "little"))
 
 
-@lru_cache(maxsize=32)
-def _load_gt(path: str, mtime_ns: int) -> GroundTruth:
-    return GroundTruth.model_validate_json(Path(path).read_text())
-
-
-@lru_cache(maxsize=256)
-def _load_instances(path: str, mtime_ns: int) -> np.ndarray:
-    img = cv2.imread(path, cv2.IMREAD_UNCHANGED)
-    if img is None or img.ndim != 2:
-        raise GroundTruthMissing(f"unreadable instance mask {path}")
-    return img
+def oracle_identity(config: OracleConfig) -> str:
+    """`oracle-simulator@<hash>` of every setting that changes an answer (latency settings excluded)."""
+    settings = {k: v for k, v in dataclasses.asdict(config).items() if k not in _LATENCY_FIELDS}
+    digest = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:16]
+    return f"oracle-simulator@{digest}"
 
 
 class OracleBackend:
@@ -102,27 +100,35 @@ class OracleBackend:
 
     def __init__(self, config: OracleConfig | None = None) -> None:
         self.config = config or OracleConfig()
+        self.identity = oracle_identity(self.config)
+        self._masks: OrderedDict[tuple[str, str, str], np.ndarray] = OrderedDict()
+        self._masks_lock = threading.Lock()
 
     def warmup(self) -> None:
         """Nothing to initialise."""
 
-    def _gt_dir(self, frame: FrameInput) -> Path:
-        if frame.scene.ground_truth is None:
-            raise GroundTruthMissing(f"scene {frame.scene.scene_id} has no ground truth")
-        return frame.data_root / frame.scene.ground_truth
-
     def ground_truth(self, frame: FrameInput) -> GroundTruth:
-        path = self._gt_dir(frame) / "objects.json"
-        if not path.is_file():
-            raise GroundTruthMissing(f"scene {frame.scene.scene_id} has no objects.json")
-        return _load_gt(str(path), path.stat().st_mtime_ns)
+        """The scene's objects; raises tab_scenes SceneReadError (ground_truth_missing/_invalid)."""
+        return load_ground_truth(frame.data_root, frame.scene)
 
     def instance_map(self, frame: FrameInput) -> np.ndarray:
-        """(H, W) uint16 map of object id + 1 (0 = none) at colour resolution."""
-        path = self._gt_dir(frame) / "instances" / f"{frame.record.name}.png"
-        if not path.is_file():
-            raise GroundTruthMissing(f"no instance mask for frame {frame.record.index} of {frame.scene.scene_id}")
-        return _load_instances(str(path), path.stat().st_mtime_ns)
+        """(H, W) uint16 map of object id + 1 (0 = none) at colour resolution, decoded once per process.
+
+        Ground truth of a registered folder is treated as immutable, as the on-disk result cache treats it.
+        """
+        key = (str(frame.data_root), frame.scene.ground_truth or "", frame.record.name)
+        with self._masks_lock:
+            hit = self._masks.get(key)
+            if hit is not None:
+                self._masks.move_to_end(key)
+                return hit
+        inst = load_instance_mask(frame.data_root, frame.scene, frame.record)
+        inst.setflags(write=False)
+        with self._masks_lock:
+            self._masks[key] = inst
+            while len(self._masks) > _MASK_CACHE_SIZE:
+                self._masks.popitem(last=False)
+        return inst
 
     def _pay_latency(self, n_frames: int) -> None:
         cost = self.config.batch_cost_s + self.config.frame_cost_s * n_frames
@@ -216,4 +222,4 @@ class OracleBackend:
         return self._detection(inst, object_id, self._score(self.config.score, rng), None, with_masks=True)
 
 
-__all__ = ["GroundTruthMissing", "OracleBackend", "OracleConfig", "match_class"]
+__all__ = ["OracleBackend", "OracleConfig", "match_class", "oracle_identity"]

@@ -115,8 +115,8 @@ class BackendRegistry:
             b = state.backend
             if b is None:
                 continue
-            data.extend(BackendInfo(name=state.name, kind=kind, model=b.model_id, device=b.device, dtype=b.dtype,
-                                    ready=state.warm) for kind in b.kinds)
+            data.extend(BackendInfo(name=state.name, kind=kind, model=b.model_id, identity=b.identity,
+                                    device=b.device, dtype=b.dtype, ready=state.warm) for kind in b.kinds)
         return BackendList(data=data, default_segment=self.default("segment"),
                            default_points=self.default("segment_points"), default_detect=self.default("detect"))
 
