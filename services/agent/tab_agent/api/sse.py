@@ -34,6 +34,12 @@ async def job_event_stream(store: JobStore, job_id: str, after: str | None, keep
         except JobNotFound:
             return
         if is_terminal(job.status):
+            # The terminal transition may have appended its events after the read above: drain them first.
+            for event in await store.read_events(job_id, after=after, block_ms=None):
+                yield _frame(event)
+                if is_terminal_event(event):
+                    return
+                sent = True
             if not sent:
                 final = JobEvent(
                     id="0-0", type="status", ts=datetime.now(UTC), message="event stream expired",

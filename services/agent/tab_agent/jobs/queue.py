@@ -20,6 +20,7 @@ guarded by its attempt number (see `tab_agent.worker.runner`).
 
 from __future__ import annotations
 
+import asyncio
 import hashlib
 import json
 import logging
@@ -31,7 +32,7 @@ from redis.asyncio import Redis
 from redis.asyncio.client import Pipeline
 from redis.exceptions import WatchError
 from saq import Job, Status
-from saq.queue.redis import RedisQueue
+from saq.queue.redis import PubSubMultiplexer, RedisQueue
 from saq.utils import millis, now
 
 from tab_agent.config import Settings
@@ -62,11 +63,34 @@ def may_write(job: Job, stored: Job) -> bool:
     return job.attempts == stored.attempts and job.worker_id == stored.worker_id
 
 
+class _BackoffMultiplexer(PubSubMultiplexer):
+    """saq's pub/sub reader, but it pauses after an error instead of spinning.
+
+    saq's loop retries `get_message` at once; once Redis is gone that call fails without ever suspending, so
+    the loop starves the event loop: cancellation is never delivered and shutdown hangs.
+    """
+
+    async def _start(self) -> None:
+        await self.pubsub.psubscribe(f"{self.prefix}*")
+        while True:
+            try:
+                message = await self.pubsub.get_message(timeout=None)  # type: ignore[arg-type]
+                if message and message["type"] == "pmessage":
+                    message["channel"] = message["channel"].decode("utf-8")
+                    self.publish(message["channel"], message)
+            except asyncio.CancelledError:
+                return
+            except Exception:
+                log.warning("pub/sub read failed; retrying in 0.5 s", exc_info=True)
+                await asyncio.sleep(0.5)
+
+
 class GroundingQueue(RedisQueue):
     """saq's Redis queue with a crash-safe sweeper that mirrors its decisions into the public job state."""
 
     def __init__(self, redis: Redis, *, name: str, store: JobStore, orphan_after_s: float) -> None:
         super().__init__(redis, name=name, swept_error_message=SWEPT)
+        self._pubsub = _BackoffMultiplexer(redis.pubsub(), prefix=self._pubsub.prefix)
         self.store = store
         self.orphan_after_s = orphan_after_s
         self._sightings = self.namespace("sightings")
@@ -80,6 +104,14 @@ class GroundingQueue(RedisQueue):
         """
         await super().connect()
         self._standing = await self._pubsub.subscribe(self.job_id("__standing__"))
+
+    async def disconnect(self) -> None:
+        """Stop the pub/sub reader and wait for it before the connections close under it."""
+        reader = self._pubsub._daemon_task
+        await self._pubsub.close()
+        if reader is not None:
+            await asyncio.gather(reader, return_exceptions=True)
+        await super().disconnect()
 
     async def sweep(self, lock: int = 60, abort: float = 5.0) -> list[str]:
         """Requeue (or, on the last attempt, fail) every orphaned job of the active list; `abort` is unused."""
