@@ -14,6 +14,7 @@ x-agent-env: &agent-env
   TAB_AGENT_VISION_URLS: ${TAB_AGENT_VISION_URLS:-http://vision:8001}
   TAB_AGENT_GEOMETRY_URLS: http://geometry:8002
   TAB_AGENT_VLM_URLS: http://vlm-proxy:8003
+  TAB_AGENT_RESOLVE_REPLICAS: "true"
 
 x-agent: &agent
   build:

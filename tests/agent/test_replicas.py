@@ -14,6 +14,7 @@ from fastapi import FastAPI
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel
 
+from tab_agent.clients.replicas import ReplicaSet, with_host
 from tab_agent.clients.tools import ToolClientPool
 from tests.agent.helpers import isolated_settings
 
@@ -107,3 +108,44 @@ async def test_replica_answering_429_is_backed_off(tmp_path: Path) -> None:
     assert {x.replica for x in answers} == {"ok"}
     assert hits["busy"] == 1 and hits["ok"] == 10, hits
     assert skipped.url == busy and skipped.backoff_until > 0
+
+
+async def test_one_name_resolving_to_two_replicas_is_spread_over_both(tmp_path: Path) -> None:
+    """`--scale vision=2`: one DNS name, two addresses; each address becomes a replica of its own."""
+    hits: Counter[str] = Counter()
+    port_probe = socket.socket()
+    port_probe.bind(("127.0.0.1", 0))
+    port = port_probe.getsockname()[1]
+    port_probe.close()
+    servers = []
+    for name, host in (("a", "127.0.0.1"), ("b", "127.0.0.2")):
+        sock = socket.socket()
+        sock.bind((host, port))
+        server = uvicorn.Server(uvicorn.Config(_stub(name, hits), log_level="warning", lifespan="off"))
+        servers.append((server, asyncio.create_task(server.serve(sockets=[sock]))))
+    while not all(s.started for s, _ in servers):
+        await asyncio.sleep(0.01)
+
+    async def resolver(host: str) -> list[str]:
+        assert host == "vision.replicas.test"
+        return ["127.0.0.1", "127.0.0.2"]
+
+    try:
+        async with _pool([f"http://vision.replicas.test:{port}"], tmp_path) as pool:
+            client = pool.services["vision"]
+            client.replicas = ReplicaSet(client.replicas.seeds, backoff_s=5.0, backoff_max_s=30.0, resolver=resolver)
+            answers = await asyncio.gather(*(client.call("/v1/echo", Echo(n=i), Answer) for i in range(40)))
+            assert {r.url for r in client.replicas.replicas} == {
+                f"http://127.0.0.1:{port}", f"http://127.0.0.2:{port}"
+            }
+    finally:
+        for server, task in servers:
+            server.should_exit = True
+            await task
+    assert sorted(x.n for x in answers) == list(range(40))
+    assert min(hits["a"], hits["b"]) >= 15, hits
+
+
+def test_with_host_keeps_scheme_port_and_path() -> None:
+    assert with_host("http://vision:8001/base", "10.0.0.7") == "http://10.0.0.7:8001/base"
+    assert with_host("http://vision:8001", "fd00::7") == "http://[fd00::7]:8001"

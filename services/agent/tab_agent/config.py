@@ -40,6 +40,12 @@ class Settings(ServiceSettings):
         default=2.0, ge=0, description="How long a failing replica is skipped (doubles per failure)."
     )
     replica_backoff_max_s: float = Field(default=30.0, ge=0, description="Longest time a replica is skipped.")
+    resolve_replicas: bool = Field(
+        default=False,
+        description="Expand each tool URL's host into all its DNS addresses, one replica each "
+        "(`docker compose --scale vision=N`).",
+    )
+    resolve_interval_s: float = Field(default=10.0, gt=0, description="How often replica names are re-resolved.")
     readiness_timeout_s: float = Field(default=2.0, gt=0, description="Timeout of each /readyz dependency probe.")
     events_ttl_s: int = Field(default=86400, ge=1, description="Lifetime of a job's event stream in Redis.")
     job_ttl_s: int = Field(default=7 * 86400, ge=60, description="Lifetime of a job's state hash in Redis.")

@@ -99,6 +99,7 @@ class ServiceClient:
             async for attempt in retrying:
                 with attempt:
                     tries += 1
+                    await self.replicas.refresh()
                     replica, wait = self.replicas.acquire(exclude=last)
                     last = replica
                     try:

@@ -8,7 +8,7 @@ import httpx
 from pydantic import BaseModel
 
 from tab_agent.clients.http import CallHook, ServiceClient
-from tab_agent.clients.replicas import ReplicaSet
+from tab_agent.clients.replicas import ReplicaSet, system_resolver
 from tab_agent.config import Settings
 
 T = TypeVar("T", bound=BaseModel)
@@ -25,7 +25,13 @@ class ToolClientPool:
         self.services = {
             name: ServiceClient(
                 name,
-                ReplicaSet(urls, backoff_s=settings.replica_backoff_s, backoff_max_s=settings.replica_backoff_max_s),
+                ReplicaSet(
+                    urls,
+                    backoff_s=settings.replica_backoff_s,
+                    backoff_max_s=settings.replica_backoff_max_s,
+                    resolver=system_resolver if settings.resolve_replicas else None,
+                    resolve_every_s=settings.resolve_interval_s,
+                ),
                 self.http,
                 attempts=settings.tool_attempts,
             )
