@@ -54,8 +54,8 @@ def _ious(root: Path, scene: SceneModel, spill_px: int) -> dict[int, float]:
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="measured 0.35 of objects at IoU >= 0.9 with the defaults (reference options 0.73, SOR on 1 cm voxels "
-    "0.81): erosion and edge trimming cut thin parts (desk legs, plants) and one-sided views (monitor) stay flat",
+    reason="measured 0.81 (21/26) with the defaults (B's erosion chain 0.35; raw GT-masked fusion 1.00): the largest "
+    "DBSCAN cluster drops a plant's pot or foliage, the one-frame monitor loses its sparse stand, SOR thins the tv",
 )
 def test_clean_sensor_oracle_masks_reach_iou_09_on_90_percent(synthetic_root: Path, synth_clean: SceneModel) -> None:
     ious = _ious(synthetic_root, synth_clean, spill_px=0)
@@ -66,8 +66,8 @@ def test_clean_sensor_oracle_masks_reach_iou_09_on_90_percent(synthetic_root: Pa
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=False,
-    reason="measured 0.27 of objects at IoU >= 0.7 with the defaults (reference options 0.09): 1 cm / 0.4 deg pose "
-    "jitter plus spill onto floors and supports still joins the target to its neighbours in DBSCAN",
+    reason="measured 0.36 (8/22) with the defaults (B's chain 0.27): independent per-frame pose jitter (1 cm, 0.4 deg) "
+    "alone caps raw fusion with perfect masks at 0.45 and the vote at 0.73; depth noise alone caps raw at 0.27",
 )
 def test_noisy_sensor_with_6px_spill_reaches_iou_07_on_80_percent(
     synthetic_root: Path, synth_noisy: SceneModel

@@ -1,7 +1,8 @@
 """`python -m tab_geometry.bench`: time the service's reconstruct and centroid-complete; last stdout line is JSON.
 
 Uses the real scan in ../shared/data when present (oracle masks of the ottoman from its ground-truth box, dilated by
-8 px), else a synthetic scene from tab_sim. Timings are of `GeometryService` methods, as the routes run them.
+8 px), else (or with `--synthetic`) a 300-frame clean synthetic scene from tab_sim.generate (generated first, a few
+minutes) and its most-seen object. Timings are of `GeometryService` methods, as the routes run them.
 Keys say whether the depth cache was cold (first decode of each frame) or warm.
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from tab_eval.metrics import iou_3d
 from tab_geometry.oracle import box_masks
 from tab_geometry.service import GeometryService
+from tab_scenes.groundtruth import load_ground_truth
 from tab_scenes.readers import read_scene
 from tab_scenes.store import save_scene
 from tab_schemas.geometry import (
@@ -31,18 +33,24 @@ from tab_schemas.geometry import (
     ReconstructOptions,
     ReconstructRequest,
 )
+from tab_sim.generate import generate_scene
 
 T = TypeVar("T")
 R = TypeVar("R")
 SHARED = Path(__file__).resolve().parents[3].parent / "shared" / "data"
 SCENE = "scene0050_00"
 OBJECTS = (8, 9, 10, 11, 28)
+SYNTH_SCENE, SYNTH_SEED, SYNTH_FRAMES = "bench_synth", 5, 300
 OPTION_SETS: dict[str, dict[str, object]] = {
     "reference": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": None},
     "erode_only": {"drop_depth_edges": False},
     "depth_edges_only": {"erode_px": 0},
     "max_depth_4m_only": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": 4.0},
-    "default_with_sor_on_1cm_voxels": {"sor_voxel_m": 0.01},
+    "b_defaults_erode4_both_edges_no_vote": {
+        "erode_px": 4, "depth_edge_side": "both", "edge_band_px": 2, "depth_edge_rel": 0.0,
+        "consistency_min_fraction": None, "sor_voxel_m": None, "sor_std_ratio": 1.5,
+    },
+    "default_without_vote": {"consistency_min_fraction": None},
     "default": {},
 }
 
@@ -52,6 +60,15 @@ def _register_real(root: Path) -> None:
     scene = read_scene(SHARED, f"scannet-frames/{SCENE}", scene_id=SCENE)
     frames = [f.model_copy(update={"color": f"shared/{f.color}", "depth": f"shared/{f.depth}"}) for f in scene.frames]
     save_scene(root, scene.model_copy(update={"frames": frames, "source": f"shared/{scene.source}"}))
+
+
+def _register_synthetic(root: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """Generate and register a 300-frame clean synthetic scene; its non-structural objects' boxes."""
+    folder = generate_scene(root / "scenes", SYNTH_SCENE, seed=SYNTH_SEED, num_frames=SYNTH_FRAMES)
+    scene = read_scene(root, folder.relative_to(root).as_posix(), scene_id=SYNTH_SCENE)
+    save_scene(root, scene)
+    objs = [o for o in load_ground_truth(root, scene).objects if not o.structural]
+    return {o.id: (np.array(o.center) - np.array(o.size) / 2, np.array(o.center) + np.array(o.size) / 2) for o in objs}
 
 
 def _gt_boxes() -> dict[int, tuple[np.ndarray, np.ndarray]]:
@@ -86,15 +103,24 @@ def _timed(fn: Callable[[R], T], arg: R) -> tuple[T, float]:
     return out, time.perf_counter() - t
 
 
-def run(root: Path) -> dict[str, object]:
-    _register_real(root)
-    boxes = {oid: box for oid, box in _gt_boxes().items() if oid in OBJECTS}
-    masks = write_oracle_masks(root, GeometryService(root, depth_cache_frames=0), SCENE, boxes, dilate_px=8)
-    result: dict[str, object] = {"scene": SCENE, "mask_spill_px": 8}
-    frames = masks[11]
+def run(root: Path, real: bool) -> dict[str, object]:
+    """Time the operations on the real scan (the ottoman, object 11) or, without it, a synthetic scene's most-seen
+    object; on the real scan also compare the option sets' IoU."""
+    if real:
+        _register_real(root)
+        scene_id = SCENE
+        boxes = {oid: box for oid, box in _gt_boxes().items() if oid in OBJECTS}
+    else:
+        scene_id = SYNTH_SCENE
+        boxes = _register_synthetic(root)
+    masks = write_oracle_masks(root, GeometryService(root, depth_cache_frames=0), scene_id, boxes, dilate_px=8)
+    target = 11 if real else max(masks, key=lambda oid: len(masks[oid]))
+    result: dict[str, object] = {"scene": scene_id, "mask_spill_px": 8, "target": target}
+    frames = masks[target]
+    result["target_frames"] = len(frames)
     for n in (32, 64):
         svc = GeometryService(root)
-        req = ReconstructRequest(scene_id=SCENE, frames=frames[:n], out=f"bench/r{n}.ply")
+        req = ReconstructRequest(scene_id=scene_id, frames=frames[:n], out=f"bench/r{n}.ply")
         resp, cold = _timed(svc.reconstruct, req)
         _, warm = _timed(svc.reconstruct, req)
         result[f"reconstruct_{n}_s"] = round(cold, 3)
@@ -102,7 +128,7 @@ def run(root: Path) -> dict[str, object]:
         result[f"reconstruct_{n}_warm_depth_s"] = round(warm, 3)
         result[f"reconstruct_{n}_stages_ms"] = resp.stats.timings_ms
     svc = GeometryService(root)
-    cc = CentroidCompleteRequest(scene_id=SCENE, cloud="bench/r64.ply")
+    cc = CentroidCompleteRequest(scene_id=scene_id, cloud="bench/r64.ply")
     resp, cold = _timed(svc.centroid_complete, cc)
     _, warm = _timed(svc.centroid_complete, cc)
     result["centroid_complete_300_cold_depth_s"] = round(cold, 3)
@@ -110,6 +136,16 @@ def run(root: Path) -> dict[str, object]:
     result["centroid_complete_300_s"] = round(warm, 3)
     result["centroid_complete_frames"] = len(resp.frames)
     result["centroid_complete_visible"] = sum(f.visible for f in resp.frames)
+    if real:
+        result["robustness_iou_dilate8"] = _option_ious(svc, masks, boxes)
+    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    return result
+
+
+def _option_ious(
+    svc: GeometryService, masks: dict[int, list[MaskedFrame]], boxes: dict[int, tuple[np.ndarray, np.ndarray]]
+) -> dict[str, dict[str, float]]:
+    """IoU per real-scan object and option set, from the 8 px spilled oracle masks."""
     ious: dict[str, dict[str, float]] = {}
     for name, opts in OPTION_SETS.items():
         per = {}
@@ -123,17 +159,13 @@ def run(root: Path) -> dict[str, object]:
             per[str(oid)] = round(iou_3d(bb.aabb.as_list(), [*(lo + hi) / 2, *(hi - lo)]), 3) if bb.aabb else 0.0
         per["mean"] = round(float(np.mean([per[str(o)] for o in OBJECTS])), 3)
         ious[name] = per
-    result["robustness_iou_dilate8"] = ious
-    result["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
-    return result
+    return ious
 
 
 def main() -> None:
-    if not (SHARED / "scannet-frames" / SCENE).is_dir():
-        sys.stdout.write(json.dumps({"error": "../shared/data real scan not present; nothing to benchmark"}) + "\n")
-        sys.exit(1)
+    real = (SHARED / "scannet-frames" / SCENE).is_dir() and "--synthetic" not in sys.argv
     with tempfile.TemporaryDirectory(prefix="tab-geometry-bench-") as tmp:
-        result = run(Path(tmp))
+        result = run(Path(tmp), real)
     sys.stdout.write(json.dumps(result) + "\n")
 
 

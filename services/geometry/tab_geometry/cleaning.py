@@ -47,10 +47,12 @@ def statistical_inliers(
 def voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
     """Voxel centroids (V, 3) of (N, 3) `points` and the (N,) voxel index of each point."""
     keys = np.floor(points / voxel_m).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0) if len(keys) else 0
+    span = keys.max(axis=0) + 1 if len(keys) else np.ones(3, np.int64)
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int64 per voxel: 1D unique is ~10x faster
+    _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
     inverse = inverse.ravel()
-    sums = np.zeros((len(counts), 3), dtype=np.float64)
-    np.add.at(sums, inverse, points)
+    sums = np.stack([np.bincount(inverse, weights=points[:, k], minlength=len(counts)) for k in range(3)], axis=1)
     return sums / counts[:, None], inverse
 
 

@@ -25,6 +25,7 @@ class FrameFilter:
     depth_edge_m: float = 0.05
     depth_edge_rel: float = 0.0
     edge_band_px: int = 1
+    edge_side: str = "both"
     max_depth_m: float | None = None
 
 
@@ -59,6 +60,18 @@ def depth_edges(depth_m: np.ndarray, jump_m: float, rel: float = 0.0, band_px: i
         kernel = np.ones((2 * band_px - 1, 2 * band_px - 1), np.uint8)
         edge = cv2.dilate(edge.astype(np.uint8), kernel).astype(bool)
     return edge
+
+
+def far_side_edges(depth_m: np.ndarray, jump_m: float, rel: float = 0.0, band_px: int = 1) -> np.ndarray:
+    """(H, W) bool: pixels more than `jump_m + rel * d` behind a valid pixel within `band_px` (a square window).
+
+    Only the far side of a discontinuity: a correct mask's contour pixels there are the occluding object, while
+    spill, misregistration and flying pixels land behind it; thin parts in front (legs, stems) stay whole.
+    """
+    check_shape(depth_m, ("H", "W"), "depth_m")
+    d = np.where(depth_m > 0, depth_m, np.inf).astype(np.float32)
+    nearest = cv2.erode(d, np.ones((2 * band_px + 1, 2 * band_px + 1), np.uint8))
+    return (depth_m > 0) & (depth_m - nearest > jump_m + rel * depth_m)
 
 
 def masked_frame_points(
@@ -107,7 +120,8 @@ def _valid_depth(depth_m: np.ndarray, filt: FrameFilter) -> np.ndarray:
     if filt.max_depth_m is not None:
         valid &= depth_m <= filt.max_depth_m
     if filt.drop_depth_edges:
-        valid &= ~depth_edges(depth_m, filt.depth_edge_m, filt.depth_edge_rel, filt.edge_band_px)
+        edges = far_side_edges if filt.edge_side == "far" else depth_edges
+        valid &= ~edges(depth_m, filt.depth_edge_m, filt.depth_edge_rel, filt.edge_band_px)
     return valid
 
 
@@ -143,4 +157,4 @@ def fuse(clouds: list[np.ndarray]) -> np.ndarray:
     return np.concatenate(clouds, axis=0).astype(np.float32, copy=False)
 
 
-__all__ = ["FrameFilter", "depth_edges", "erode_mask", "fuse", "masked_frame_points"]
+__all__ = ["FrameFilter", "depth_edges", "erode_mask", "far_side_edges", "fuse", "masked_frame_points"]

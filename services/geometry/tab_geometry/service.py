@@ -19,7 +19,8 @@ from tab_common.artifacts import resolve_ref
 from tab_common.errors import InvalidInput
 from tab_geometry.boxes import Box, aabb, gravity_obb
 from tab_geometry.camera import round_pixels_in_image
-from tab_geometry.cleaning import largest_cluster, seeded_subsample, statistical_inliers
+from tab_geometry.cleaning import largest_cluster, seeded_subsample, statistical_inliers, voxel_groups
+from tab_geometry.consistency import ConsistencyParams, MaskView, consistent_points
 from tab_geometry.depth_cache import DepthCache
 from tab_geometry.errors import (
     FrameNotFoundError,
@@ -80,8 +81,22 @@ def frame_filter(options: ReconstructOptions) -> FrameFilter:
         depth_edge_m=options.depth_edge_m,
         depth_edge_rel=options.depth_edge_rel,
         edge_band_px=options.edge_band_px,
+        edge_side=options.depth_edge_side,
         max_depth_m=options.max_depth_m,
     )
+
+
+def consistent(raw: np.ndarray, views: list[MaskView], options: ReconstructOptions) -> np.ndarray:
+    """The points of (N, 3) `raw` that pass the multi-view mask vote, decided per voxel (all of them when it is off)."""
+    if options.consistency_min_fraction is None or len(views) < 2 or len(raw) == 0:
+        return raw
+    params = ConsistencyParams(
+        min_fraction=options.consistency_min_fraction,
+        occlusion_m=options.consistency_occlusion_m,
+        free_space_m=options.consistency_free_space_m,
+    )
+    centres, inverse = voxel_groups(np.asarray(raw, dtype=np.float64), options.consistency_voxel_m)
+    return raw[consistent_points(centres, views, params)[inverse]]
 
 
 def clean_cloud(raw: np.ndarray, options: ReconstructOptions) -> tuple[np.ndarray, dict[str, int]]:
@@ -189,26 +204,34 @@ class GeometryService:
         records = [(self.frame(scene, mf.frame), mf.mask) for mf in req.frames]
         filt = frame_filter(req.options)
 
-        def one(item: tuple[FrameRecord, str]) -> tuple[int, np.ndarray]:
+        def one(item: tuple[FrameRecord, str]) -> tuple[int, np.ndarray, MaskView]:
             record, mask_ref = item
             camera = geom.camera(record.index)
             mask = self.read_mask(mask_ref, camera)
-            pts = masked_frame_points(self.depth_m(scene, record), mask, camera, geom.aligned_c2w(record.index), filt)
-            return int(np.count_nonzero(mask)), pts
+            depth = self.depth_m(scene, record)
+            pts = masked_frame_points(depth, mask, camera, geom.aligned_c2w(record.index), filt)
+            if not camera.registered:
+                unregistered.append(record.index)
+            return int(np.count_nonzero(mask)), pts, MaskView(mask, depth, camera, geom.aligned_w2c(record.index))
 
+        unregistered: list[int] = []
         outputs = list(self._pool.map(one, records)) if len(records) > 1 else [one(r) for r in records]
         per_frame: dict[int, int] = {}
-        for (record, _), (_, pts) in zip(records, outputs, strict=True):
+        for (record, _), (_, pts, _) in zip(records, outputs, strict=True):
             per_frame[record.index] = per_frame.get(record.index, 0) + len(pts)
-        mask_pixels = sum(n for n, _ in outputs)
-        raw = fuse([pts for _, pts in outputs])
+        mask_pixels = sum(n for n, _, _ in outputs)
+        raw = fuse([pts for _, pts, _ in outputs])
         t1 = time.perf_counter()
         timings = {"fuse": (t1 - t0) * 1e3}
         counts = {"after_subsample": 0, "after_sor": 0, "after_dbscan": 0}
         final = raw[:0]
+        voted = raw
         if len(raw):
-            final, counts = clean_cloud(raw, req.options)
-            timings["clean"] = (time.perf_counter() - t1) * 1e3
+            voted = raw if unregistered else consistent(raw, [v for _, _, v in outputs], req.options)
+            t2 = time.perf_counter()
+            timings["consistency"] = (t2 - t1) * 1e3
+            final, counts = clean_cloud(voted, req.options) if len(voted) else (voted, counts)
+            timings["clean"] = (time.perf_counter() - t2) * 1e3
         reason = None
         if not req.frames:
             reason = "no_frames"
@@ -228,6 +251,7 @@ class GeometryService:
         stats = ReconstructStats(
             points_per_frame=per_frame,
             raw_points=len(raw),
+            after_consistency=len(voted),
             extent=_vec(box.size) if box else None,
             centroid=_vec(final.mean(axis=0)) if len(final) else None,
             timings_ms={k: round(v, 2) for k, v in timings.items()},
@@ -337,4 +361,4 @@ def _corners(box: Box) -> list[list[float]]:
     return [_vec(c) for c in box.corners()]
 
 
-__all__ = ["GeometryService", "clean_cloud", "frame_filter"]
+__all__ = ["GeometryService", "clean_cloud", "consistent", "frame_filter"]

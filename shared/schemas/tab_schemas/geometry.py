@@ -25,22 +25,44 @@ class MaskedFrame(StrictModel):
 class ReconstructOptions(StrictModel):
     """Reference-code parameters by default, plus our robustness options (on where the benchmark shows gains)."""
 
-    erode_px: int = Field(default=4, ge=0, le=30, description="Mask erosion before lookup (colour pixels).")
+    erode_px: int = Field(
+        default=0, ge=0, le=30, description="Mask erosion before lookup (colour pixels); 0: the consistency vote "
+        "removes spill instead, without cutting thin parts."
+    )
     drop_depth_edges: bool = Field(default=True, description="Drop pixels at depth discontinuities.")
     depth_edge_m: float = Field(default=0.05, gt=0, description="Neighbour depth jump that marks an edge.")
-    depth_edge_rel: float = Field(
-        default=0.0, ge=0, le=1, description="Extra edge threshold per metre of depth (jump > m + rel * depth)."
+    depth_edge_side: Literal["both", "far"] = Field(
+        default="far", description="Drop both sides of a depth edge, or only the far side (spill lands behind)."
     )
-    edge_band_px: int = Field(default=2, ge=1, le=15, description="Width of the dropped band at an edge (depth px).")
+    depth_edge_rel: float = Field(
+        default=0.03, ge=0, le=1, description="Extra edge threshold per metre of depth (jump > m + rel * depth)."
+    )
+    edge_band_px: int = Field(default=3, ge=1, le=15, description="Width of the dropped band at an edge (depth px).")
     max_depth_m: float | None = Field(default=None, gt=0, description="Ignore depth beyond this (None: no cap).")
     max_points: int = Field(default=100_000, ge=1000, description="Seeded random subsample before cleaning.")
     sor_neighbors: int = Field(default=35, ge=1)
-    sor_std_ratio: float = Field(default=1.5, gt=0)
+    sor_std_ratio: float = Field(
+        default=2.5, gt=0, description="Reference: 1.5 on raw points; 2.5 on 1 cm voxels keeps thin panels."
+    )
     sor_voxel_m: float | None = Field(
-        default=None,
+        default=0.01,
         gt=0,
         le=0.1,
         description="Run SOR on voxel centroids of this size (even density, so thin parts survive); None: on points.",
+    )
+    consistency_min_fraction: float | None = Field(
+        default=0.7,
+        gt=0,
+        le=1,
+        description="Multi-view mask vote: keep a point if at least this fraction of the other masked frames "
+        "observing it agree (in the mask, not in front of the surface); None: off.",
+    )
+    consistency_voxel_m: float = Field(default=0.01, gt=0, le=0.1, description="Vote on voxel centroids of this size.")
+    consistency_occlusion_m: float = Field(
+        default=0.05, gt=0, description="A point this far behind a view's surface is occluded there (no vote)."
+    )
+    consistency_free_space_m: float = Field(
+        default=0.02, gt=0, description="A point this far in front of a view's surface is seen through (disagrees)."
     )
     dbscan_eps_m: float = Field(default=0.075, gt=0)
     dbscan_min_points: int = Field(default=15, ge=1)
@@ -64,6 +86,7 @@ class ReconstructRequest(StrictModel):
 class ReconstructStats(StrictModel):
     points_per_frame: dict[int, int]
     raw_points: int
+    after_consistency: int | None = Field(default=None, description="Points kept by the multi-view mask vote.")
     after_subsample: int
     after_sor: int
     after_dbscan: int
