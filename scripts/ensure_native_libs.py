@@ -24,8 +24,13 @@ def main() -> int:
     if "libusb" not in error:
         print(f"open3d does not import: {error}", file=sys.stderr)
         return 1
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--disable-pip-version-check", "libusb-package"],
-                   check=True)
+    pip = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--disable-pip-version-check", "libusb-package"],
+        capture_output=True, text=True, check=False,
+    )
+    if pip.returncode != 0:
+        print(f"pip install libusb-package failed:\n{pip.stderr}", file=sys.stderr)
+        return 1
     package = importlib.util.find_spec("libusb_package")
     open3d = importlib.util.find_spec("open3d")
     if package is None or package.origin is None or open3d is None or open3d.origin is None:
