@@ -21,10 +21,10 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "scripts"))
 
-from devstack import DevStack, env_ports  # noqa: E402
+from devstack import DEFAULT_PORTS, DevStack, free_port  # noqa: E402
 
 from tab_eval.metrics import iou_3d  # noqa: E402
-from tab_schemas.agent import JobPublic  # noqa: E402
+from tab_schemas.agent import TERMINAL_STATUSES, JobPublic  # noqa: E402
 from tab_schemas.groundtruth import GroundTruth, ReferringQuery  # noqa: E402
 from tab_sim.generate import generate_scene  # noqa: E402
 from tab_sim.sensor import SensorConfig  # noqa: E402
@@ -56,21 +56,43 @@ def pick_query(folder: Path) -> ReferringQuery:
     return next((q for q in queries if not q.unique), queries[0])
 
 
-def follow(client: httpx.Client, job_id: str) -> None:
-    """Show the job's progress from its SSE stream; the server ends the stream after the job's terminal event."""
+def follow(client: httpx.Client, job_id: str) -> JobPublic:
+    """Show the job's progress from its SSE stream (the server ends it after the terminal event); if the stream
+    breaks, poll the job's state instead. Returns the finished job."""
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=console) as bar:
         task = bar.add_task("queued", total=1.0)
-        with client.stream("GET", f"/v1/jobs/{job_id}/events", timeout=None) as stream:
-            event = ""
-            for line in stream.iter_lines():
-                if line.startswith("event:"):
-                    event = line[6:].strip()
-                elif line.startswith("data:"):
-                    data = json.loads(line[5:].strip() or "{}")
-                    progress = (data.get("data") or {}).get("progress")
-                    stage = data.get("stage") or event
-                    bar.update(task, description=str(stage), **({"completed": progress} if progress else {}))
+        try:
+            with client.stream("GET", f"/v1/jobs/{job_id}/events", timeout=None) as stream:
+                event = ""
+                for line in stream.iter_lines():
+                    if line.startswith("event:"):
+                        event = line[6:].strip()
+                    elif line.startswith("data:"):
+                        data = json.loads(line[5:].strip() or "{}")
+                        progress = (data.get("data") or {}).get("progress")
+                        stage = data.get("stage") or event
+                        bar.update(task, description=str(stage), **({"completed": progress} if progress else {}))
+        except httpx.HTTPError as exc:
+            console.print(f"[yellow]event stream interrupted ({type(exc).__name__}); polling the job instead")
+        while True:
+            job = get_job(client, job_id)
+            bar.update(task, description=str(job.stage or job.status), completed=job.progress)
+            if job.status in TERMINAL_STATUSES:
+                return job
+            time.sleep(0.5)
+
+
+def get_job(client: httpx.Client, job_id: str, attempts: int = 5) -> JobPublic:
+    """The job's state; a connection the server dropped (e.g. after a broken stream) is retried on a new one."""
+    for attempt in range(attempts):
+        try:
+            return JobPublic.model_validate(client.get(f"/v1/jobs/{job_id}").raise_for_status().json())
+        except httpx.TransportError:
+            if attempt == attempts - 1:
+                raise
+            time.sleep(0.5)
+    raise AssertionError("unreachable")
 
 
 def main() -> int:
@@ -82,7 +104,9 @@ def main() -> int:
     target = next(o for o in gt.objects if o.id == query.object_id)
     console.print("[bold yellow]Models are SIMULATED[/]: the oracle segmenter (vision backend 'oracle') and the "
                   "simulated VLM (tab_sim.vlm) answer from the scene's ground truth.")
-    stack = DevStack(REPO, data_dir, env_ports())
+    # its own state folder and free ports (TAB_DEV_<NAME>_PORT pins one), so a running `make up` is left alone
+    ports = {name: int(os.environ.get(f"TAB_DEV_{name.upper()}_PORT") or free_port()) for name in DEFAULT_PORTS}
+    stack = DevStack(REPO / "var" / "demo-stack", data_dir, ports)
     console.print("starting the stack (redis, simulated VLM, vision, geometry, vlm-proxy, agent api + worker) ...")
     try:
         stack.start()
@@ -94,8 +118,7 @@ def main() -> int:
             accepted = client.post("/v1/ground", json={"scene_id": SCENE_ID, "query": query.description})
             accepted.raise_for_status()
             job_id = accepted.json()["job_id"]
-            follow(client, job_id)
-            job = JobPublic.model_validate(client.get(f"/v1/jobs/{job_id}").json())
+            job = follow(client, job_id)
     finally:
         stack.stop()
         console.print("stack stopped")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -11,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
+from tab_agent.pipeline.tools_build import MGE_MAX_POINT_PROMPTS, STE_WINDOW
+from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import GroundTruth, ReferringQuery
 from tests.agent.pipeline.stack import FakeContext, iou, make_scene, service_stack
@@ -50,7 +51,8 @@ async def test_skill_planner_grounds_most_queries_and_react_gives_the_same_boxes
         results = [await _ground(clients, scenes.root, sid, q.description, f"s{i}") for i, (sid, q) in enumerate(jobs)]
         hits = [_iou(scenes, sid, q, r) >= 0.5 for (sid, q), r in zip(jobs, results, strict=True)]
         assert sum(hits) >= 0.9 * len(jobs)
-        for i, ((sid, q), skill) in enumerate(list(zip(jobs, results, strict=True))[:6]):
+        # every 4th job (10, both scenes, unique and multiple); all 40 agree when run (see the pipeline's report)
+        for i, ((sid, q), skill) in list(enumerate(zip(jobs, results, strict=True)))[::4]:
             react = await _ground(clients, scenes.root, sid, q.description, f"r{i}", planner="react")
             assert react.aabb == skill.aabb
             assert react.stages_run == skill.stages_run
@@ -77,22 +79,38 @@ ABLATIONS = {
 }
 
 
+def _noisy_settings() -> tuple[dict[str, str], dict[str, str]]:
+    """`make ablation`'s imperfect simulators (tab_eval.ablation.NOISY_ENV) as vision and simulated-VLM settings."""
+    from tab_eval.ablation import NOISY_ENV
+
+    vision = {k.removeprefix("TAB_VISION_").lower(): v for k, v in NOISY_ENV.items() if k.startswith("TAB_VISION_")}
+    simvlm = {k.removeprefix("TAB_SIMVLM_").lower(): v for k, v in NOISY_ENV.items() if k.startswith("TAB_SIMVLM_")}
+    return vision, simvlm
+
+
 async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is_best(scenes: Scenes) -> None:
-    qs = [q for q in scenes.queries["synthB"]][:6]
+    # As `make ablation`: a 60-frame scene (30 are too sparse for temporal expansion to find adjacent views) and
+    # its imperfect simulators (missed instances, spill, false positives, wrong VLM answers).
+    qs = make_scene(scenes.root, "synthN", seed=11, frames=60, noisy=True)[:10]
+    vision, simvlm = _noisy_settings()
     means: dict[str, float] = {}
     base = ["query_parse", "read_image_files", "object_filter", "vlm_filter", "vlm_score", "argmax_image_and_seg_id",
             "segment_target_in_reference", "segment_all_target_object", "reconstruct_point_cloud", "calculate_bbox"]
-    async with service_stack(scenes.root, vision={"oracle_spill_px": 6, "oracle_mask_px": 3}) as clients:
+    async with service_stack(scenes.root, vision=vision, simvlm=simvlm) as clients:
         for row, (opts, expect) in ABLATIONS.items():
             ious = []
             for i, q in enumerate(qs):
-                r = await _ground(clients, scenes.root, "synthB", q.description, f"ab{row}{i}", **opts)
+                try:
+                    r = await _ground(clients, scenes.root, "synthN", q.description, f"ab{row}{i}", **opts)
+                except PipelineFailure:
+                    ious.append(0.0)
+                    continue
                 for stage, present in expect.items():
                     assert (stage in r.stages_run) is present
                 assert set(r.stages_run) - set(expect) == set(base)
                 if row == "a":
                     assert r.ste_frames == [r.reference_frame] and r.mge_frames == []
-                ious.append(_iou(scenes, "synthB", q, r))
+                ious.append(_iou(scenes, "synthN", q, r))
             means[row] = sum(ious) / len(ious)
     assert all(means["d"] > means[row] for row in "abc"), means
 
@@ -129,18 +147,16 @@ async def test_fine_filter_removing_every_frame_falls_back_to_the_coarse_frames(
 
 
 async def test_no_id_in_the_best_view_passes_to_the_next_ranked_view(scenes: Scenes) -> None:
-    # Every mark answer is wrong: another id or -1 ('none'); a -1 makes the tool pass to the next ranked view.
+    # The oracle misses half the instances (seeded): in the two best-ranked views the target is missed while
+    # another chair is found, so the simulated VLM answers -1 ('none of the marks') and the tool moves on.
     q = next(q for q in scenes.queries["synthA"] if not q.unique)
-    async with service_stack(scenes.root, simvlm={"wrong_mark_rate": 1.0, "seed": 1}) as clients:
-        with contextlib.suppress(PipelineFailure):
-            await _ground(clients, scenes.root, "synthA", q.description, "noid")
+    async with service_stack(scenes.root, vision={"oracle_miss_rate": 0.5, "oracle_seed": 2}) as clients:
+        r = await _ground(clients, scenes.root, "synthA", q.description, "noid")
     trace = json.loads((scenes.root / "jobs" / "noid" / "trace.json").read_text())
     step = next(s for s in trace["steps"] if s["tool"] == "argmax_image_and_seg_id")
-    skipped = [f for f in step["fallbacks"] if f.startswith("no_id_in_view:")]
-    assert skipped
-    tried = step["observation"]["tried"] if step["observation"] else None
-    if tried is not None:
-        assert skipped == [f"no_id_in_view:{f}" for f in tried[:-1]]
+    tried = step["observation"]["tried"]
+    assert len(tried) >= 2 and r.reference_frame == tried[-1]
+    assert step["fallbacks"] == [f"no_id_in_view:{f}" for f in tried[:-1]]
 
 
 async def test_mge_finding_nothing_falls_back_to_ste_frames(scenes: Scenes) -> None:
@@ -158,8 +174,32 @@ async def test_result_artifacts_and_accounting(scenes: Scenes) -> None:
         assert (scenes.root / r.artifacts[key]).is_file(), key
     acc = r.accounting
     assert acc.vlm.model_calls == sum(v for k, v in acc.by_kind.items() if k.startswith("vlm."))
-    assert acc.critical_path_rounds < acc.vlm.model_calls
+    assert 5 <= acc.critical_path_rounds < acc.vlm.model_calls
     assert set(r.timings) >= {"coarse_filter", "ste", "mge", "reconstruct"}
+
+
+async def test_call_budget_rules_hold_and_the_reference_schedule_is_sequential(scenes: Scenes) -> None:
+    # The rules behind the issue's 300-frame budget (<= 80 VLM calls, <= 330 segmented frame-prompt pairs; the
+    # bench reports the measured worst job): each frame text-segmented once per prompt, at most
+    # MGE_MAX_POINT_PROMPTS point-prompted frames, a capped fine filter, STE verifications within budget + windows.
+    q = next(q for q in scenes.queries["synthA"] if not q.unique)
+    n = len(load_scene(scenes.root, "synthA").frames)
+    async with service_stack(scenes.root) as clients:
+        ours = await _ground(clients, scenes.root, "synthA", q.description, "budget")
+        ref = await _ground(clients, scenes.root, "synthA", q.description, "budget_ref", schedule="reference")
+    acc, opts = ours.accounting, GroundOptions()
+    assert acc.vision.frames <= n + MGE_MAX_POINT_PROMPTS
+    assert acc.by_kind.get("vision.segment-points", 0) <= 1
+    assert acc.by_kind["vlm.scene-filter"] <= opts.vlm_filter_max_frames
+    assert acc.by_kind["vlm.score"] <= acc.by_kind["vlm.scene-filter"]
+    assert acc.by_kind.get("vlm.verify-track", 0) <= opts.ste_max_frames + 2 * (STE_WINDOW - 1)
+    # reference: no cache, batch 1, nothing concurrent: one sequential round per model call, and more work
+    racc = ref.accounting
+    assert racc.vision.cache_hits == 0
+    assert racc.critical_path_rounds == racc.vlm.model_calls + racc.vision.frames
+    assert racc.vision.frames > acc.vision.frames - acc.vision.cache_hits
+    assert racc.critical_path_rounds > 3 * acc.critical_path_rounds
+    assert _iou(scenes, "synthA", q, ref) >= 0.5 and _iou(scenes, "synthA", q, ours) >= 0.5
 
 
 async def test_cancel_stops_model_calls(scenes: Scenes) -> None:

@@ -35,12 +35,16 @@ def parsed(run: Run) -> ParsedQuery:
 async def segments(run: Run, frames: Sequence[int], threshold: float) -> dict[int, FrameInstances]:
     """Text-prompted instances (with masks) of the target class per frame, each frame segmented once per job.
 
-    The reference schedule recomputes every time, as the reference code does, to benchmark the difference.
+    The reference schedule recomputes every time, one frame per request, as the reference code does
+    (reference notes 5.3: SAM3 runs up to 4 times on a frame, uncached, batch 1), to benchmark the difference.
     """
     state = run.state
     prompt = parsed(run).target_class
     if state.reference_schedule:
-        return await _segment(run, list(frames), prompt, threshold, use_cache=False)
+        out: dict[int, FrameInstances] = {}
+        for frame in frames:
+            out.update(await _segment(run, [frame], prompt, threshold, use_cache=False))
+        return out
     cache = state.segments.setdefault((prompt, threshold), {})
     missing = [f for f in dict.fromkeys(frames) if f not in cache]
     if missing:

@@ -18,7 +18,7 @@ from tab_agent.pipeline.toolset import default_registry
 from tab_agent.pipeline.trace import Trace
 from tab_common.artifacts import atomic_write_bytes
 from tab_scenes.store import SceneNotFound, load_scene
-from tab_schemas.agent import GroundRequest, GroundResult
+from tab_schemas.agent import GroundRequest, GroundResult, JobAccounting
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +48,7 @@ async def run_grounding(request: GroundRequest, ctx: JobContext) -> GroundResult
         outcome = {"status": "aborted", "error": type(exc).__name__}
         raise
     finally:
+        _share_accounting(ctx, run)
         _write(run, "trace.json", run.trace.to_json(
             outcome=outcome, fallbacks=run.state.fallbacks, accounting=run.meter.accounting.model_dump(),
             timings=run.meter.timings))
@@ -90,6 +91,14 @@ async def _result(run: Run, start: float) -> GroundResult:
     )
     _write(run, "result.json", result.model_dump_json(indent=1))
     return result
+
+
+def _share_accounting(ctx: JobContext, run: Run) -> None:
+    """A context that keeps its own per-call accounting (the worker's) gets what only the pipeline knows."""
+    shared = getattr(ctx, "accounting", None)
+    if isinstance(shared, JobAccounting):
+        shared.critical_path_rounds = run.meter.accounting.critical_path_rounds
+        shared.planner_calls = run.meter.accounting.planner_calls
 
 
 def confidence(reference_score: float | None, frames: int, fallbacks: int) -> float:

@@ -59,7 +59,9 @@ class PipelineState:
 
     @property
     def reference_schedule(self) -> bool:
-        """True when imitating the reference code (benchmarks): no reuse, every call sequential."""
+        """True when imitating the reference code's call pattern (benchmarks; tab-reference-notes 1.3, 5.3): every
+        model call sequential and batch 1, nothing cached or speculated, every frame re-segmented at each step, no
+        frame caps but the reference's. The tools document each difference where they make it."""
         return self.options.schedule == "reference"
 
     def record(self, frame: int) -> FrameRecord:

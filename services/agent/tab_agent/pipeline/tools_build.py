@@ -38,6 +38,7 @@ from tab_schemas.geometry import (
     BBoxResponse,
     CentroidCompleteRequest,
     CentroidCompleteResponse,
+    FrameVisibility,
     MaskedFrame,
     ReconstructOptions,
     ReconstructRequest,
@@ -53,16 +54,19 @@ from tab_schemas.vision import (
 )
 from tab_schemas.vlm import VerifyTrackRequest, VerifyTrackResponse
 
-#: Frames verified concurrently per STE step (speculation); 1 is the sequential rule.
-STE_WINDOW = 3
+#: Frames verified concurrently per STE step (speculation; 1 is the sequential rule): one VLM server batch, so
+#: a 16-frame direction takes 2 rounds for at most 7 wasted verifications.
+STE_WINDOW = 8
 #: Point-prompted frames per job at most: 300 coarse frames + 30 keeps the issue's 330 frame-prompt pairs.
 MGE_MAX_POINT_PROMPTS = 30
 #: Box IoU with a target-class instance that a point-prompted mask needs to be kept.
 MGE_CLASS_IOU = 0.5
-#: Target-cloud cleaning: SOR on 2 cm voxel centroids keeps thin parts (chair backs, shelves); DBSCAN at 0.2 m
-#: keeps an object built of parts a few centimetres apart in one cluster. From perfect ground-truth masks of
-#: 46 synthetic targets this raises the reconstructable share (box IoU >= 0.5) from 37 to 42.
+#: Target-cloud cleaning until geometry's defaults (the source of truth, being re-tuned) match it: SOR on 2 cm
+#: voxel centroids keeps thin parts, DBSCAN at 0.2 m keeps an object of parts a few centimetres apart in one
+#: cluster. Measured: clean accuracy test 36/40 (defaults 31/40); noisy ablation, full method 0.81 (0.75).
 RECONSTRUCT_OPTIONS = ReconstructOptions(sor_voxel_m=0.02, dbscan_eps_m=0.2)
+#: Relative loss of preliminary extent along an axis beyond which the final cloud is rejected as a fragment.
+FINAL_SHRINK_TOLERANCE = 0.2
 #: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
 CLIP_MAX = 8
 
@@ -103,9 +107,10 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
 
     async def prepare(previous: Track, span: Sequence[int]) -> list[Track]:
         found = await segments(run, span, run.state.threshold)
+        marks = {} if run.state.reference_schedule else await _prefetch_marks(run, previous, span, found)
         chain: list[Track] = []
         for frame in span:
-            nxt = await _continue_track(run, chain[-1] if chain else previous, frame, found[frame])
+            nxt = await _continue_track(run, chain[-1] if chain else previous, frame, found[frame], marks)
             if nxt is None:
                 break
             chain.append(nxt)
@@ -124,14 +129,35 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
     return fwd, bwd
 
 
-async def _continue_track(run: Run, previous: Track, frame: int, found: FrameInstances) -> Track | None:
+async def _prefetch_marks(run: Run, previous: Track, span: Sequence[int], found: dict[int, FrameInstances]
+                          ) -> dict[int, int | None]:
+    """The VLM's mark choice for every frame of the span that the geometric chain finds ambiguous, in one
+    concurrent round: the chain walk then reads these instead of asking frame by frame (a frame the walk
+    finds ambiguous only because an earlier VLM choice moved the chain is still asked there)."""
+    guess, need = previous, []
+    for frame in span:
+        if not found[frame].instances:
+            break
+        if not is_clear_association(guess, found[frame]):
+            need.append(frame)
+        guess = associate(guess, frame, found[frame]) or guess
+    if not need:
+        return {}
+    with run.meter.round():
+        picks = await asyncio.gather(*(mark_target(run, f, found[f]) for f in need))
+    return {f: mark_id for f, (_, mark_id) in zip(need, picks, strict=True)}
+
+
+async def _continue_track(run: Run, previous: Track, frame: int, found: FrameInstances,
+                          marks: dict[int, int | None]) -> Track | None:
     """The target's instance in `frame`: by box overlap when that is unambiguous, else by the VLM's mark choice
-    (the reference code asks the VLM in every frame); None when the frame shows no instance of the target."""
+    (the reference code, and so the reference schedule, asks the VLM in every frame: notes 1.3, tool 8); None when
+    the frame shows no instance of the target."""
     if not found.instances:
         return None
-    if is_clear_association(previous, found):
+    if is_clear_association(previous, found) and not run.state.reference_schedule:
         return associate(previous, frame, found)
-    mark_id = (await mark_target(run, frame, found))[1]
+    mark_id = marks[frame] if frame in marks else (await mark_target(run, frame, found))[1]
     if mark_id is None:
         return None
     return track_of(frame, next(i for i in found.instances if i.id == mark_id))
@@ -183,20 +209,31 @@ class MaskSetOut(StrictModel):
 
 
 async def segment_all_target_object(run: Run, _: NoArgs) -> MaskSetOut:
-    """Masks of the target in every collected frame; the instances are already chosen, so no model call here
-    (the reference schedule re-segments them, as the reference code does)."""
+    """Masks of the target in every collected frame; the instances are already chosen, so no model call here.
+
+    The reference schedule does what the reference code does (notes 1.3, tool 10): per candidate frame, SAM3
+    again, a marks image and a VLM id call, the frame skipped on -1.
+    """
     state = run.state
     tracks = state.collected
     if not tracks:
         raise ToolUsageError("missing_prerequisite", "call argmax_image_and_seg_id first")
     if state.reference_schedule:
-        fresh = await segments(run, [t.frame for t in tracks], state.threshold)
-        tracks = [associate(t, t.frame, fresh[t.frame]) or t for t in tracks]
+        tracks = [t for t in [await _reidentify(run, t.frame) for t in tracks] if t is not None]
     masks = [MaskedFrame(frame=t.frame, mask=t.mask) for t in tracks if t.mask]
     if not masks:
         raise PipelineFailure("no_target_masks", "no collected frame has a target mask")
     state.mask_sets["candidates"] = masks
     return MaskSetOut(masks="candidates", count=len(masks), frames=[m.frame for m in masks])
+
+
+async def _reidentify(run: Run, frame: int) -> Track | None:
+    """The reference's per-frame re-identification: text segmentation again, then the VLM's mark id."""
+    found = (await segments(run, [frame], run.state.threshold))[frame]
+    if not found.instances:
+        return None
+    mark_id = (await mark_target(run, frame, found))[1]
+    return None if mark_id is None else track_of(frame, next(i for i in found.instances if i.id == mark_id))
 
 
 class ReconstructArgs(StrictModel):
@@ -227,14 +264,28 @@ async def reconstruct_point_cloud(run: Run, args: ReconstructArgs) -> CloudOut:
         masks = [m for m in masks if m.frame in keep]
         state.mask_sets["candidates"] = masks
         resp = await _reconstruct(run, masks, out_ref)
-    if resp.status != "ok" and name == "final" and state.clouds.get("prelim", resp).status == "ok":
-        run.fallback("final_cloud_empty:using_preliminary")
-        resp = state.clouds["prelim"]
+    prelim = state.clouds.get("prelim")
+    if name == "final" and prelim is not None and prelim.status == "ok":
+        if resp.status != "ok":
+            run.fallback("final_cloud_empty:using_preliminary")
+            resp = prelim
+        elif _shrank(prelim, resp):
+            run.fallback("final_cloud_shrank:using_preliminary")
+            resp = prelim
     if resp.status != "ok" or resp.cloud is None:
         raise PipelineFailure("empty_reconstruction", f"the {name} reconstruction is empty: {resp.reason}")
     state.clouds[name] = resp
     return CloudOut(cloud=name, status=resp.status, points=resp.stats.after_dbscan, frames=len(masks),
                     centroid=resp.stats.centroid, extent=resp.stats.extent, ply=resp.cloud)
+
+
+def _shrank(prelim: ReconstructResponse, final: ReconstructResponse) -> bool:
+    """The final mask set holds the preliminary one, so a sound fusion spans at least the preliminary extent;
+    a final cloud markedly smaller along an axis is a fragment that the cleaning kept (clusters split apart)."""
+    before, after = prelim.stats.extent, final.stats.extent
+    if before is None or after is None:
+        return False
+    return any(a < (1.0 - FINAL_SHRINK_TOLERANCE) * b for a, b in zip(after, before, strict=True))
 
 
 async def _reconstruct(run: Run, masks: list[MaskedFrame], out: str) -> ReconstructResponse:
@@ -288,19 +339,23 @@ async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[
     pool = [f for f in state.frame_sets.get("coarse", []) if f not in have]
     if not pool:
         return []
+    # the reference retrieves every visible coarse frame (notes 2.4: C <= M), so its schedule has no cap here
+    cap = len(pool) if state.reference_schedule else cap
     resp = await run.meter.call("geometry", GEOMETRY_CENTROID, CentroidCompleteRequest(
         scene_id=state.scene.scene_id, cloud=prelim.cloud, frames=pool, prefer_new=sorted(have),
-        options=VisibilityOptions(max_frames=cap, seed=state.options.seed)), CentroidCompleteResponse)
+        options=VisibilityOptions(max_frames=min(cap, 2000), seed=state.options.seed)), CentroidCompleteResponse)
     if resp.status != "ok":
         run.fallback(f"mge_skipped:invalid_centroid:{resp.reason}")
         return []
     by_frame = {fv.frame: fv for fv in resp.frames}
     chosen = [f for f in resp.selected if f not in have and by_frame.get(f) and by_frame[f].prompts][:cap]
-    known = await segments(run, chosen, state.threshold)  # coarse frames: already segmented, no new call
+    known = await segments(run, chosen, state.threshold)  # ours: coarse frames, cached; reference: SAM3 again
+    if state.reference_schedule:
+        return _text_masks(known, chosen, by_frame)
     chosen = [f for f in chosen if _instances_at(known[f], by_frame[f].prompts)][:MGE_MAX_POINT_PROMPTS]
     if not chosen:
         return []
-    body = SegmentPointsRequest(scene_id=state.scene.scene_id, use_cache=not state.reference_schedule,
+    body = SegmentPointsRequest(scene_id=state.scene.scene_id,
                                 prompts=[PointPrompt(frame=f, points=by_frame[f].prompts) for f in chosen])
     with run.meter.round():
         out = await run.meter.call("vision", VISION_SEGMENT_POINTS, body, SegmentPointsResponse)
@@ -308,6 +363,19 @@ async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[
               for m in out.results
               if m.mask is not None and m.box_xyxy is not None and _is_class_instance(known[m.frame], m.box_xyxy)}
     return [tracks[f] for f in sorted(tracks)]
+
+
+def _text_masks(known: dict[int, FrameInstances], chosen: list[int], by_frame: dict[int, FrameVisibility]
+                ) -> list[Track]:
+    """The reference's mask choice from text-prompted instances (notes 2.4): the only instance, else one that
+    holds the projected prompts; a frame with neither is skipped."""
+    tracks: list[Track] = []
+    for f in chosen:
+        found = known[f].instances
+        hits = found if len(found) == 1 else _instances_at(known[f], by_frame[f].prompts)
+        if hits and hits[0].mask:
+            tracks.append(Track(frame=f, box_xyxy=list(hits[0].box_xyxy), mask=hits[0].mask, instance_id=hits[0].id))
+    return tracks
 
 
 def _instances_at(found: FrameInstances, prompts: Sequence[Sequence[float]]) -> list[Instance]:

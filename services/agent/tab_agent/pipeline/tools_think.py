@@ -130,10 +130,14 @@ async def _detect(run: Run, frames: list[int], threshold: float) -> dict[int, Fr
 
 
 async def _presence(run: Run, frames: list[int], threshold: float) -> dict[int, FrameInstances]:
-    body = SegmentRequest(scene_id=run.state.scene.scene_id, frames=frames, prompt=parsed(run).target_class,
-                          threshold=threshold, presence_only=True, use_cache=False)
-    out = await run.meter.call("vision", VISION_SEGMENT, body, SegmentResponse)
-    return {r.frame: r for r in out.results}
+    """The reference's `masks_filter` (notes 1.3, tool 3): SAM3 on every frame, one uncached request per frame."""
+    found: dict[int, FrameInstances] = {}
+    for frame in frames:
+        body = SegmentRequest(scene_id=run.state.scene.scene_id, frames=[frame], prompt=parsed(run).target_class,
+                              threshold=threshold, presence_only=True, use_cache=False)
+        out = await run.meter.call("vision", VISION_SEGMENT, body, SegmentResponse)
+        found.update({r.frame: r for r in out.results})
+    return found
 
 
 def spread_pick(frames: list[int], score: dict[int, float], cap: int) -> list[int]:
@@ -149,13 +153,21 @@ class VlmFilterArgs(StrictModel):
 
 
 async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
+    """Ours: at most `vlm_filter_max_frames` frames spread over time, judged concurrently in one round. The
+    reference schedule judges every coarse frame, one sequential call each (notes 1.3, tool 4; 5.3: M calls)."""
     state = run.state
     source = _frame_set(run, args.frames)
-    picked = spread_pick(source, state.coarse_scores, state.options.vlm_filter_max_frames)
-    body = SceneFilterRequest(query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f) for f in picked])
-    with run.meter.round():
-        out = await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)
-    kept = [r.frame for r in out.results if r.status == "ok" and r.answer]
+    if state.reference_schedule:
+        picked = list(source)
+        results = [r for f in picked for r in (await run.meter.call("vlm", VLM_SCENE_FILTER, SceneFilterRequest(
+            query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f)]), SceneFilterResponse)).results]
+    else:
+        picked = spread_pick(source, state.coarse_scores, state.options.vlm_filter_max_frames)
+        body = SceneFilterRequest(query=state.request.query, parsed=parsed(run),
+                                  frames=[raw_image(run, f) for f in picked])
+        with run.meter.round():
+            results = (await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)).results
+    kept = [r.frame for r in results if r.status == "ok" and r.answer]
     if not kept:
         run.fallback("fine_filter_empty:reverted_to_coarse")
         kept = picked
@@ -179,12 +191,18 @@ class ScoreOut(StrictModel):
 
 
 async def vlm_score(run: Run, args: VlmScoreArgs) -> ScoreOut:
+    """Every fine-filtered frame scored: concurrently in one round (ours), or one sequential call per frame
+    (reference schedule; notes 1.3, tool 5: V calls)."""
     state = run.state
     source = _frame_set(run, args.frames)
-    body = ScoreRequest(query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f) for f in source])
-    with run.meter.round():
-        out = await run.meter.call("vlm", VLM_SCORE, body, ScoreResponse)
-    state.scores = {r.frame: (r.score or 0.0) if r.status == "ok" else 0.0 for r in out.results}
+    if state.reference_schedule:
+        results = [r for f in source for r in (await run.meter.call("vlm", VLM_SCORE, ScoreRequest(
+            query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f)]), ScoreResponse)).results]
+    else:
+        body = ScoreRequest(query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f) for f in source])
+        with run.meter.round():
+            results = (await run.meter.call("vlm", VLM_SCORE, body, ScoreResponse)).results
+    state.scores = {r.frame: (r.score or 0.0) if r.status == "ok" else 0.0 for r in results}
     ranked = sorted(source, key=lambda f: (-state.scores.get(f, 0.0), -state.coarse_scores.get(f, 0.0), f))
     state.frame_sets["ranked"] = ranked
     return ScoreOut(frames="ranked", count=len(ranked),
@@ -207,7 +225,8 @@ async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
     state = run.state
     ranked = _frame_set(run, args.frames)
     tried: list[int] = []
-    for frame in ranked[:MAX_VIEW_TRIES]:
+    # the reference retries down the whole ranked list (notes 1.3, tool 6)
+    for frame in ranked if state.reference_schedule else ranked[:MAX_VIEW_TRIES]:
         tried.append(frame)
         found = (await segments(run, [frame], state.threshold))[frame]
         if not found.instances:
@@ -236,9 +255,10 @@ async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str,
 
 
 async def select_mark(run: Run, frame: int, image: str, found: FrameInstances) -> int | None:
-    """The VLM's mark id; a single candidate is id 0 without a call (the prompt's single-candidate override)."""
+    """The VLM's mark id; a single candidate is its id without a call (the prompt's single-candidate override),
+    except in the reference schedule, which asks the VLM every time (notes 1.3, tools 6, 8 and 10)."""
     ids = {i.id for i in found.instances}
-    if len(found.instances) == 1:
+    if len(found.instances) == 1 and not run.state.reference_schedule:
         return found.instances[0].id
     body = SelectMarkRequest(query=run.state.request.query, parsed=parsed(run),
                              image=FrameImage(frame=frame, image=image),
