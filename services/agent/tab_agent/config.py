@@ -51,7 +51,9 @@ class Settings(ServiceSettings):
     job_ttl_s: int = Field(default=7 * 86400, ge=60, description="Lifetime of a job's state hash in Redis.")
     idempotency_ttl_s: int = Field(default=86400, ge=1, description="How long an Idempotency-Key is remembered.")
     max_upload_mb: int = Field(default=2048, ge=1, description="Largest scene archive accepted by POST /v1/scenes.")
-    sse_keepalive_s: float = Field(default=15.0, gt=0, description="Interval of SSE keep-alive comments.")
+    sse_keepalive_s: float = Field(
+        default=15.0, gt=0, le=50, description="Interval of SSE keep-alive comments (below the Redis read timeout)."
+    )
     worker_concurrency: int = Field(default=4, ge=1, le=256, description="Jobs one agent-worker runs at once.")
     heartbeat_s: int = Field(
         default=10, ge=1,

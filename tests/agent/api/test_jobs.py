@@ -2,20 +2,27 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
+import socket
+from pathlib import Path
 
 import httpx
+import uvicorn
 
 from tab_agent.config import Settings
+from tab_agent.main import create_app
 from tests.agent.helpers import (
     cancellable_pipeline,
     crashing_pipeline,
     failing_pipeline,
+    isolated_settings,
     ok_pipeline,
     outage_pipeline,
     running_worker,
     wait_terminal,
 )
+from tests.utils.redis_server import RedisProcess
 
 
 async def _submit(client: httpx.AsyncClient, scene_id: str, query: str = "the red chair") -> str:
@@ -144,3 +151,33 @@ async def test_artifact_paths_cannot_escape_the_job_folder(
         assert response.status_code in (404, 422), name
         assert response.json()["error"]["code"] in ("artifact_not_found", "invalid_artifact_ref", "validation_error")
     assert (await client.get(f"/v1/jobs/{job_id}/artifacts")).json()["count"] == 0
+
+
+async def test_idle_event_stream_keeps_alive_past_the_redis_default_read_timeout(
+    redis_server: RedisProcess, data_root: Path, scene_id: str
+) -> None:
+    """A keep-alive block longer than redis-py's 5 s default read timeout must not break the stream.
+
+    Served by a real uvicorn: httpx's ASGI transport buffers a response until it ends, and this one never does.
+    """
+    settings = isolated_settings(redis_server.url, data_root, sse_keepalive_s=6.0)
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    server = uvicorn.Server(uvicorn.Config(create_app(settings), log_level="warning"))
+    task = asyncio.create_task(server.serve(sockets=[sock]))
+    while not server.started:
+        await asyncio.sleep(0.01)
+    lines: list[str] = []
+    try:
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{sock.getsockname()[1]}", timeout=20) as client:
+            job_id = await _submit(client, scene_id)
+            async with client.stream("GET", f"/v1/jobs/{job_id}/events") as stream:
+                assert stream.status_code == 200
+                async for line in stream.aiter_lines():
+                    lines.append(line)
+                    if line.startswith(": keep-alive"):
+                        break
+    finally:
+        server.should_exit = True
+        await task
+    assert lines[0] == "event: status" and lines[-1] == ": keep-alive"

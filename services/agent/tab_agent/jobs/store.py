@@ -44,6 +44,10 @@ def _decode(raw: dict[str, str]) -> JobPublic:
     return JobPublic.model_validate({k: json.loads(v) for k, v in raw.items()})
 
 
+#: redis-py's default read timeout (5 s) is shorter than an SSE keep-alive block; reads must outlast the block.
+SOCKET_TIMEOUT_S = 60.0
+
+
 class JobStore:
     """Typed access to the agent's Redis keys; routes and the worker never touch Redis themselves."""
 
@@ -58,7 +62,8 @@ class JobStore:
 
     @classmethod
     def from_url(cls, url: str, keys: Keys, **ttls: int) -> JobStore:
-        return cls(Redis.from_url(url, decode_responses=True), keys, **ttls)
+        """A store on its own pool; the socket timeout outlasts the longest XREAD block (SSE keep-alive)."""
+        return cls(Redis.from_url(url, decode_responses=True, socket_timeout=SOCKET_TIMEOUT_S), keys, **ttls)
 
     async def close(self) -> None:
         await self.redis.aclose()
