@@ -1,12 +1,17 @@
-"""Boxes of analytic clouds, and the reference's cleaning chain on clouds with known outliers and clusters."""
+"""Boxes of analytic clouds, the cleaning chain on clouds with known outliers and clusters, and the mask vote."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tab_geometry.boxes import aabb, gravity_obb
-from tab_geometry.cleaning import largest_cluster, seeded_subsample, statistical_inliers
+from tab_geometry.cleaning import main_clusters, seeded_subsample, statistical_inliers
+from tab_geometry.consistency import ConsistencyParams, MaskView, consistent_points
+from tab_geometry.service import GeometryService
+from tests.geometry.scenes import BOX_Z, WALL_Z
 
 
 def _cube_surface(center: np.ndarray, size: np.ndarray, n: int = 6000, yaw: float = 0.0) -> np.ndarray:
@@ -60,7 +65,7 @@ def test_largest_cluster_keeps_the_bigger_of_two_separated_objects(voxel: float 
     big = rng.uniform([0, 0, 0], [0.5, 0.5, 0.5], (8000, 3))
     small = rng.uniform([1.0, 0, 0], [1.2, 0.2, 0.2], (2000, 3))
     pts = np.vstack([big, small])
-    kept = largest_cluster(pts, 0.075, 15, voxel)
+    kept = main_clusters(pts, 0.075, 15, voxel)
     assert set(kept.tolist()) == set(range(8000))
 
 
@@ -69,3 +74,37 @@ def test_subsample_is_seeded_and_deterministic() -> None:
     assert np.array_equal(a, b) and len(np.unique(a)) == 1000
     assert not np.array_equal(a, seeded_subsample(10**6, 1000, 8))
     assert np.array_equal(seeded_subsample(50, 1000, 0), np.arange(50))
+
+
+def test_main_clusters_keep_a_comparable_second_part_but_not_a_small_fragment() -> None:
+    """A plant's foliage split from its pot stays with keep_fraction; a stray fragment of 1% does not."""
+    rng = np.random.default_rng(0)
+    pot = rng.uniform([0, 0, 0], [0.3, 0.3, 0.3], (8000, 3))
+    foliage = rng.uniform([0, 0, 0.5], [0.4, 0.4, 0.8], (2000, 3))
+    fragment = rng.uniform([1.0, 0, 0], [1.05, 0.05, 0.05], (80, 3))
+    pts = np.vstack([pot, foliage, fragment])
+    kept = main_clusters(pts, 0.075, 15, 0.02, keep_fraction=0.02)
+    assert set(kept.tolist()) == set(range(10000))
+    assert set(main_clusters(pts, 0.075, 15, 0.02).tolist()) == set(range(8000))
+
+
+def test_vote_confirms_the_surface_every_view_sees_and_drops_free_space_and_background(analytic_root: Path) -> None:
+    svc = GeometryService(analytic_root)
+    scene, geom = svc.scene("analytic")
+    views = [
+        MaskView(
+            svc.read_mask(f"scenes/analytic/masks/{i:05d}.png", geom.camera(i)),
+            svc.depth_m(scene, svc.frame(scene, i)),
+            geom.camera(i),
+            geom.aligned_w2c(i),
+        )
+        for i in range(3)
+    ]
+    front = [0.0, 0.1, BOX_Z[0]]  # on the box's front face: in every mask, on every observed surface
+    free = [0.0, 0.0, 1.0]  # in front of the face: inside every mask, but every view sees through it
+    wall = [1.0, 0.0, WALL_Z]  # the wall beside the box: observed, outside the masks
+    keep, confirmed = consistent_points(np.array([front, free, wall]), views, ConsistencyParams(confirm_views=3))
+    assert keep.tolist() == [True, False, False]
+    assert confirmed.tolist() == [True, False, False]
+    for params in (ConsistencyParams(confirm_views=4), ConsistencyParams()):
+        assert not consistent_points(np.array([front]), views, params)[1].any()

@@ -52,11 +52,6 @@ def _ious(root: Path, scene: SceneModel, spill_px: int) -> dict[int, float]:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="measured 0.81 (21/26) with the defaults (B's erosion chain 0.35; raw GT-masked fusion 1.00): the largest "
-    "DBSCAN cluster drops a plant's pot or foliage, the one-frame monitor loses its sparse stand, SOR thins the tv",
-)
 def test_clean_sensor_oracle_masks_reach_iou_09_on_90_percent(synthetic_root: Path, synth_clean: SceneModel) -> None:
     ious = _ious(synthetic_root, synth_clean, spill_px=0)
     assert len(ious) >= 5
@@ -65,9 +60,10 @@ def test_clean_sensor_oracle_masks_reach_iou_09_on_90_percent(synthetic_root: Pa
 
 @pytest.mark.slow
 @pytest.mark.xfail(
-    strict=False,
-    reason="measured 0.36 (8/22) with the defaults (B's chain 0.27): independent per-frame pose jitter (1 cm, 0.4 deg) "
-    "alone caps raw fusion with perfect masks at 0.45 and the vote at 0.73; depth noise alone caps raw at 0.27",
+    strict=True,
+    reason="measured 0.41 (9/22) with the defaults (B2's chain 0.36, B's 0.27): independent per-frame pose jitter "
+    "(1 cm, 0.4 deg) alone caps raw fusion with perfect masks at 0.45 and the vote at 0.73; depth noise alone caps raw "
+    "at 0.27",
 )
 def test_noisy_sensor_with_6px_spill_reaches_iou_07_on_80_percent(
     synthetic_root: Path, synth_noisy: SceneModel

@@ -50,6 +50,9 @@ OPTION_SETS: dict[str, dict[str, object]] = {
         "erode_px": 4, "depth_edge_side": "both", "edge_band_px": 2, "depth_edge_rel": 0.0,
         "consistency_min_fraction": None, "sor_voxel_m": None, "sor_std_ratio": 1.5,
     },
+    "b2_defaults_sor25_largest_cluster": {"sor_std_ratio": 2.5, "dbscan_keep_fraction": None},
+    "default_largest_cluster_only": {"dbscan_keep_fraction": None},
+    "default_sor25_confirm3": {"sor_std_ratio": 2.5, "sor_confirm_views": 3},
     "default_without_vote": {"consistency_min_fraction": None},
     "default": {},
 }

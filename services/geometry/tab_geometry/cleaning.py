@@ -1,5 +1,7 @@
 """Cloud cleaning as the reference: seeded subsample, statistical outlier removal, largest DBSCAN cluster (open3d).
 
+Beyond the reference, the clustering can also keep clusters of comparable size to the largest (see `main_clusters`).
+
 Every step returns indices into its input so callers can count what each stage kept. The reference subsampled with
 the process-global np.random (boxes depended on query order); here the generator is seeded per call.
 """
@@ -56,14 +58,24 @@ def voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.nda
     return sums / counts[:, None], inverse
 
 
-def largest_cluster(points: np.ndarray, eps_m: float, min_points: int, voxel_m: float | None = None) -> np.ndarray:
-    """Indices of the points of the largest DBSCAN cluster (by point count); all points if no cluster forms.
+def main_clusters(
+    points: np.ndarray,
+    eps_m: float,
+    min_points: int,
+    voxel_m: float | None = None,
+    keep_fraction: float | None = None,
+) -> np.ndarray:
+    """Indices of the points of the largest DBSCAN cluster (by point count), and of every cluster with at least
+    `keep_fraction` of its points; all points if no cluster forms.
 
     Args:
         points: (N, 3) metres.
         eps_m, min_points: DBSCAN parameters (reference: 0.075 m, 15).
         voxel_m: cluster voxel centroids instead of points and give each point its voxel's label. Open3D's DBSCAN on
             100k dense points takes ~2 s here; 2 cm voxels take ~30 ms and split the same structures at eps 7.5 cm.
+        keep_fraction: None keeps the largest cluster only (reference). Objects split into big parts where a thin
+            link is too sparse to connect them (a plant's pot and foliage, a lamp's shade and base), while spill and
+            stray fragments are tiny next to the target: a few % of the largest separates the two.
     Returns:
         (M,) sorted int64 indices into `points`.
     """
@@ -78,8 +90,11 @@ def largest_cluster(points: np.ndarray, eps_m: float, min_points: int, voxel_m: 
     clustered = labels[labels >= 0]
     if clustered.size == 0:
         return np.arange(len(points))
-    biggest = np.bincount(clustered).argmax()
-    return np.nonzero(labels == biggest)[0]
+    counts = np.bincount(clustered)
+    if keep_fraction is None:
+        return np.nonzero(labels == counts.argmax())[0]
+    kept = counts >= keep_fraction * counts.max()
+    return np.nonzero((labels >= 0) & kept[np.maximum(labels, 0)])[0]
 
 
-__all__ = ["largest_cluster", "seeded_subsample", "statistical_inliers", "voxel_groups"]
+__all__ = ["main_clusters", "seeded_subsample", "statistical_inliers", "voxel_groups"]

@@ -4,6 +4,9 @@ A fused point is kept when, in the other masked frames that observe its location
 boundary spill, a flying pixel or a misregistered background pixel is masked in one view but falls outside the
 object's silhouette (or in front of the observed surface) in the others, while thin parts stay consistent in every
 view. So spill is removed without eroding masks, which cut chair legs and plant stems.
+
+The same vote also *confirms* points: one that every observing view agrees with, and that several views see on their
+observed surface, is real geometry of the target even where it is sparse, so outlier removal may spare it.
 """
 
 from __future__ import annotations
@@ -33,12 +36,20 @@ class ConsistencyParams:
     min_fraction: float = 0.7
     occlusion_m: float = 0.05
     free_space_m: float = 0.02
+    confirm_views: int | None = None
 
 
-def consistency_votes(
-    points: np.ndarray, views: list[MaskView], params: ConsistencyParams
-) -> tuple[np.ndarray, np.ndarray]:
-    """(N,) int32 counts of views observing each aligned point and of those agreeing with it.
+@dataclass(frozen=True)
+class Votes:
+    """Per point: views observing it, views agreeing, and agreeing views whose surface it lies on (+-free_space_m)."""
+
+    seen: np.ndarray
+    agree: np.ndarray
+    on_surface: np.ndarray
+
+
+def consistency_votes(points: np.ndarray, views: list[MaskView], params: ConsistencyParams) -> Votes:
+    """(N,) int32 counts of views observing each aligned point, of those agreeing, and of those seeing it on surface.
 
     A view observes a point when it projects into the image onto a depth reading and is not more than `occlusion_m`
     behind it (occluded points say nothing). It agrees when the point's colour pixel is in the mask and the point is
@@ -48,6 +59,7 @@ def consistency_votes(
     pts = np.asarray(points, dtype=np.float32)
     seen = np.zeros(len(pts), np.int32)
     agree = np.zeros(len(pts), np.int32)
+    on_surface = np.zeros(len(pts), np.int32)
     for view in views:
         T = view.w2c.astype(np.float32)
         p = pts @ T[:3, :3].T + T[:3, 3]
@@ -71,18 +83,28 @@ def consistency_votes(
         hit[okc] = view.mask[vc[okc], uc[okc]]
         seen += ok
         agree += hit
-    return seen, agree
+        on_surface += hit & (z <= d + params.free_space_m)
+    return Votes(seen, agree, on_surface)
 
 
-def consistent_points(points: np.ndarray, views: list[MaskView], params: ConsistencyParams) -> np.ndarray:
-    """(N,) bool: points agreed with by at least `min_fraction` of the views observing them (unobserved ones stay).
+def consistent_points(
+    points: np.ndarray, views: list[MaskView], params: ConsistencyParams
+) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bool each: points to keep and confirmed points.
 
-    Registered cameras only (colour pixel = K_color p / z); with one view there is nothing to compare and all stay.
+    Kept: agreed with by at least `min_fraction` of the views observing them (unobserved ones stay). Confirmed: kept,
+    agreed with by every observing view, and seen on the surface by at least `confirm_views` of them (None: none).
+    Registered cameras only (colour pixel = K_color p / z); with one view there is nothing to compare: all stay,
+    none is confirmed.
     """
     if len(views) < 2 or len(points) == 0:
-        return np.ones(len(points), dtype=bool)
-    seen, agree = consistency_votes(points, views, params)
-    return (seen == 0) | (agree >= params.min_fraction * seen)
+        return np.ones(len(points), dtype=bool), np.zeros(len(points), dtype=bool)
+    votes = consistency_votes(points, views, params)
+    keep = (votes.seen == 0) | (votes.agree >= params.min_fraction * votes.seen)
+    if params.confirm_views is None:
+        return keep, np.zeros(len(points), dtype=bool)
+    confirmed = (votes.agree == votes.seen) & (votes.on_surface >= params.confirm_views)
+    return keep, confirmed
 
 
-__all__ = ["ConsistencyParams", "MaskView", "consistency_votes", "consistent_points"]
+__all__ = ["ConsistencyParams", "MaskView", "Votes", "consistency_votes", "consistent_points"]

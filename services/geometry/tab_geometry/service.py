@@ -19,7 +19,7 @@ from tab_common.artifacts import resolve_ref
 from tab_common.errors import InvalidInput
 from tab_geometry.boxes import Box, aabb, gravity_obb
 from tab_geometry.camera import round_pixels_in_image
-from tab_geometry.cleaning import largest_cluster, seeded_subsample, statistical_inliers, voxel_groups
+from tab_geometry.cleaning import main_clusters, seeded_subsample, statistical_inliers, voxel_groups
 from tab_geometry.consistency import ConsistencyParams, MaskView, consistent_points
 from tab_geometry.depth_cache import DepthCache
 from tab_geometry.errors import (
@@ -86,24 +86,42 @@ def frame_filter(options: ReconstructOptions) -> FrameFilter:
     )
 
 
-def consistent(raw: np.ndarray, views: list[MaskView], options: ReconstructOptions) -> np.ndarray:
-    """The points of (N, 3) `raw` that pass the multi-view mask vote, decided per voxel (all of them when it is off)."""
+def consistent(
+    raw: np.ndarray, views: list[MaskView], options: ReconstructOptions
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points of (N, 3) `raw` that pass the multi-view mask vote, decided per voxel (all of them when it is off),
+    and (M,) bool: which of them the vote confirmed (none when it is off)."""
     if options.consistency_min_fraction is None or len(views) < 2 or len(raw) == 0:
-        return raw
+        return raw, np.zeros(len(raw), dtype=bool)
     params = ConsistencyParams(
         min_fraction=options.consistency_min_fraction,
         occlusion_m=options.consistency_occlusion_m,
         free_space_m=options.consistency_free_space_m,
+        confirm_views=options.sor_confirm_views,
     )
     centres, inverse = voxel_groups(np.asarray(raw, dtype=np.float64), options.consistency_voxel_m)
-    return raw[consistent_points(centres, views, params)[inverse]]
+    keep, confirmed = consistent_points(centres, views, params)
+    kept = keep[inverse]
+    return raw[kept], confirmed[inverse][kept]
 
 
-def clean_cloud(raw: np.ndarray, options: ReconstructOptions) -> tuple[np.ndarray, dict[str, int]]:
-    """Seeded subsample, SOR, largest DBSCAN cluster of (N, 3) `raw`; the kept points and the count after each stage."""
-    sub = raw[seeded_subsample(len(raw), options.max_points, options.seed)]
-    sor = sub[statistical_inliers(sub, options.sor_neighbors, options.sor_std_ratio, options.sor_voxel_m)]
-    final = sor[largest_cluster(sor, options.dbscan_eps_m, options.dbscan_min_points, options.voxel_m)]
+def clean_cloud(
+    raw: np.ndarray, options: ReconstructOptions, confirmed: np.ndarray | None = None
+) -> tuple[np.ndarray, dict[str, int]]:
+    """Seeded subsample, SOR (sparing the `confirmed` points), main DBSCAN clusters of (N, 3) `raw`; the kept points
+    and the count after each stage."""
+    idx = seeded_subsample(len(raw), options.max_points, options.seed)
+    sub = raw[idx]
+    keep = np.zeros(len(sub), dtype=bool)
+    keep[statistical_inliers(sub, options.sor_neighbors, options.sor_std_ratio, options.sor_voxel_m)] = True
+    if confirmed is not None:
+        keep |= confirmed[idx]
+    sor = sub[keep]
+    final = sor[
+        main_clusters(
+            sor, options.dbscan_eps_m, options.dbscan_min_points, options.voxel_m, options.dbscan_keep_fraction
+        )
+    ]
     return final, {"after_subsample": len(sub), "after_sor": len(sor), "after_dbscan": len(final)}
 
 
@@ -225,12 +243,13 @@ class GeometryService:
         timings = {"fuse": (t1 - t0) * 1e3}
         counts = {"after_subsample": 0, "after_sor": 0, "after_dbscan": 0}
         final = raw[:0]
-        voted = raw
+        voted, confirmed = raw, np.zeros(len(raw), dtype=bool)
         if len(raw):
-            voted = raw if unregistered else consistent(raw, [v for _, _, v in outputs], req.options)
+            if not unregistered:
+                voted, confirmed = consistent(raw, [v for _, _, v in outputs], req.options)
             t2 = time.perf_counter()
             timings["consistency"] = (t2 - t1) * 1e3
-            final, counts = clean_cloud(voted, req.options) if len(voted) else (voted, counts)
+            final, counts = clean_cloud(voted, req.options, confirmed) if len(voted) else (voted, counts)
             timings["clean"] = (time.perf_counter() - t2) * 1e3
         reason = None
         if not req.frames:
@@ -252,6 +271,7 @@ class GeometryService:
             points_per_frame=per_frame,
             raw_points=len(raw),
             after_consistency=len(voted),
+            confirmed=int(np.count_nonzero(confirmed)),
             extent=_vec(box.size) if box else None,
             centroid=_vec(final.mean(axis=0)) if len(final) else None,
             timings_ms={k: round(v, 2) for k, v in timings.items()},

@@ -42,7 +42,8 @@ class ReconstructOptions(StrictModel):
     max_points: int = Field(default=100_000, ge=1000, description="Seeded random subsample before cleaning.")
     sor_neighbors: int = Field(default=35, ge=1)
     sor_std_ratio: float = Field(
-        default=2.5, gt=0, description="Reference: 1.5 on raw points; 2.5 on 1 cm voxels keeps thin panels."
+        default=3.0, gt=0, description="Reference: 1.5 on raw points; 3.0 on 1 cm voxels keeps thin panels and sparse "
+        "backs (2.5 thinned a tv to IoU 0.84)."
     )
     sor_voxel_m: float | None = Field(
         default=0.01,
@@ -57,6 +58,13 @@ class ReconstructOptions(StrictModel):
         description="Multi-view mask vote: keep a point if at least this fraction of the other masked frames "
         "observing it agree (in the mask, not in front of the surface); None: off.",
     )
+    sor_confirm_views: int | None = Field(
+        default=None,
+        ge=1,
+        description="Spare from SOR the points every observing masked frame agrees with and at least this many see on "
+        "their surface (within consistency_free_space_m); None: off. 3 helps oracle masks (docs/geometry.md) but "
+        "also spares consistent segmenter spill: off by default.",
+    )
     consistency_voxel_m: float = Field(default=0.01, gt=0, le=0.1, description="Vote on voxel centroids of this size.")
     consistency_occlusion_m: float = Field(
         default=0.05, gt=0, description="A point this far behind a view's surface is occluded there (no vote)."
@@ -66,6 +74,13 @@ class ReconstructOptions(StrictModel):
     )
     dbscan_eps_m: float = Field(default=0.075, gt=0)
     dbscan_min_points: int = Field(default=15, ge=1)
+    dbscan_keep_fraction: float | None = Field(
+        default=0.02,
+        gt=0,
+        le=1,
+        description="Also keep every DBSCAN cluster with at least this fraction of the largest one's points (a "
+        "plant's pot and foliage split at the stem); None: the largest only (reference).",
+    )
     voxel_m: float | None = Field(
         default=0.02,
         gt=0,
@@ -87,6 +102,7 @@ class ReconstructStats(StrictModel):
     points_per_frame: dict[int, int]
     raw_points: int
     after_consistency: int | None = Field(default=None, description="Points kept by the multi-view mask vote.")
+    confirmed: int | None = Field(default=None, description="Of those, points confirmed by the vote (spared by SOR).")
     after_subsample: int
     after_sor: int
     after_dbscan: int
