@@ -52,7 +52,7 @@ class Settings(ServiceSettings):
     idempotency_ttl_s: int = Field(default=86400, ge=1, description="How long an Idempotency-Key is remembered.")
     max_upload_mb: int = Field(default=2048, ge=1, description="Largest scene archive accepted by POST /v1/scenes.")
     sse_keepalive_s: float = Field(
-        default=15.0, gt=0, le=50, description="Interval of SSE keep-alive comments (below the Redis read timeout)."
+        default=15.0, gt=0, le=60, description="Longest silence on an SSE stream (keep-alives come at most every 4 s)."
     )
     worker_concurrency: int = Field(default=4, ge=1, le=256, description="Jobs one agent-worker runs at once.")
     heartbeat_s: int = Field(

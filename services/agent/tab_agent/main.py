@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import asyncio
+import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -15,6 +17,11 @@ from tab_agent.jobs.queue import make_queue
 from tab_agent.readiness import READINESS
 from tab_agent.worker.app import make_store
 from tab_common.app import build_app
+
+log = logging.getLogger(__name__)
+
+#: Longest wait for one shutdown step (tool clients, queue, store).
+SHUTDOWN_STEP_S = 5.0
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -30,9 +37,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
-            await app.state.tools.aclose()
-            await queue.disconnect()
-            await store.close()
+            # saq's disconnect can wait forever on a pub/sub unsubscribe; shutdown must not.
+            for close in (app.state.tools.aclose, queue.disconnect, store.close):
+                try:
+                    async with asyncio.timeout(SHUTDOWN_STEP_S):
+                        await close()
+                except TimeoutError:
+                    log.warning("shutdown step %s timed out", close.__qualname__)
 
     return build_app(
         service="agent", version=__version__, routers=ROUTERS, lifespan=lifespan, readiness=READINESS,

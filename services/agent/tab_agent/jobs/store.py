@@ -44,8 +44,8 @@ def _decode(raw: dict[str, str]) -> JobPublic:
     return JobPublic.model_validate({k: json.loads(v) for k, v in raw.items()})
 
 
-#: redis-py's default read timeout (5 s) is shorter than an SSE keep-alive block; reads must outlast the block.
-SOCKET_TIMEOUT_S = 60.0
+#: Longest XREAD block: below redis-py's default 5 s read timeout, or the read fails mid-block.
+MAX_BLOCK_MS = 4000
 
 
 class JobStore:
@@ -62,8 +62,7 @@ class JobStore:
 
     @classmethod
     def from_url(cls, url: str, keys: Keys, **ttls: int) -> JobStore:
-        """A store on its own pool; the socket timeout outlasts the longest XREAD block (SSE keep-alive)."""
-        return cls(Redis.from_url(url, decode_responses=True, socket_timeout=SOCKET_TIMEOUT_S), keys, **ttls)
+        return cls(Redis.from_url(url, decode_responses=True), keys, **ttls)
 
     async def close(self) -> None:
         await self.redis.aclose()
@@ -187,7 +186,7 @@ class JobStore:
         if block_ms is None:
             rows = await self.redis.xrange(stream, min=f"({after}" if after else "-", max="+")
         else:
-            answer = await self.redis.xread({stream: after or "0-0"}, block=block_ms)
+            answer = await self.redis.xread({stream: after or "0-0"}, block=min(block_ms, MAX_BLOCK_MS))
             rows = answer[0][1] if answer else []
         return [JobEvent.model_validate({"id": rid, **json.loads(fields["event"])}) for rid, fields in rows]
 
