@@ -8,9 +8,16 @@ import numpy as np
 import pytest
 
 from tab_geometry.boxes import aabb, gravity_obb
-from tab_geometry.cleaning import main_clusters, seeded_subsample, statistical_inliers
+from tab_geometry.cleaning import (
+    main_clusters,
+    seeded_subsample,
+    smooth_surface,
+    statistical_inliers,
+    surface_thickness,
+)
 from tab_geometry.consistency import ConsistencyParams, MaskView, consistent_points
-from tab_geometry.service import GeometryService
+from tab_geometry.service import GeometryService, clean_cloud
+from tab_schemas.geometry import ReconstructOptions
 from tests.geometry.scenes import BOX_Z, WALL_Z
 
 
@@ -108,3 +115,40 @@ def test_vote_confirms_the_surface_every_view_sees_and_drops_free_space_and_back
     assert confirmed.tolist() == [True, False, False]
     for params in (ConsistencyParams(confirm_views=4), ConsistencyParams()):
         assert not consistent_points(np.array([front]), views, params)[1].any()
+
+
+def _noisy_cube(sigma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 40 x 60 x 30 cm cube surface with Gaussian noise of `sigma` m on every point, its centre and size."""
+    center, size = np.array([1.0, 0.5, 0.4]), np.array([0.4, 0.6, 0.3])
+    pts = _cube_surface(center, size, n=60_000)
+    return pts + np.random.default_rng(3).normal(0.0, sigma, pts.shape), center, size
+
+
+def test_surface_thickness_separates_a_clean_from_a_noisy_surface() -> None:
+    clean, _, _ = _noisy_cube(0.0)
+    noisy, _, _ = _noisy_cube(0.01)
+    assert surface_thickness(clean) < 0.002
+    assert 0.005 < surface_thickness(noisy) < 0.015
+
+
+def test_smoothing_pulls_a_noisy_box_back_to_its_faces() -> None:
+    noisy, center, size = _noisy_cube(0.01)
+    before = aabb(noisy).size - size
+    after = aabb(smooth_surface(noisy, 0.05)).size - size
+    assert np.all(before > 0.03)  # the tails of 1 cm noise: several cm too big on every axis
+    assert np.all(np.abs(after) < 0.015), after
+    np.testing.assert_allclose(aabb(smooth_surface(noisy, 0.05)).center, center, atol=0.005)
+
+
+def test_the_adaptive_smoothing_leaves_a_clean_cloud_unchanged_and_shrinks_a_noisy_box() -> None:
+    opts = ReconstructOptions(sor_confirm_views=None)
+    clean, _, size = _noisy_cube(0.0)
+    final, counts = clean_cloud(clean.astype(np.float32), opts)
+    assert counts["smooth_radius_mm"] < 10  # below the voxel: no smoothing
+    np.testing.assert_allclose(aabb(final).size, size, atol=1e-6)
+    noisy, _, _ = _noisy_cube(0.01)
+    final, counts = clean_cloud(noisy.astype(np.float32), opts)
+    assert counts["smooth_radius_mm"] >= 40
+    assert np.all(np.abs(aabb(final).size - size) < 0.02), aabb(final).size
+    off, _ = clean_cloud(noisy.astype(np.float32), opts.model_copy(update={"smooth_thickness_factor": None}))
+    assert np.all(aabb(off).size - size > 0.02)

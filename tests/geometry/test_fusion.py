@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from tab_geometry.camera import backproject_depth, transform_points
-from tab_geometry.fusion import FrameFilter, depth_edges, erode_mask, masked_frame_points
+from tab_geometry.fusion import FrameFilter, contact_band, depth_edges, erode_mask, masked_frame_points
 from tab_geometry.scene_geometry import build_camera_pair
 from tab_schemas.scene import Intrinsics
 
@@ -57,3 +57,32 @@ def test_erosion_and_edges_use_the_same_result_on_the_crop_as_on_the_full_frame(
         np.where(depth_edges(depth, 0.05, 0.0, 2), 0, depth).astype(np.float32), full, camera, np.eye(4), FrameFilter()
     )
     np.testing.assert_allclose(np.sort(got, axis=0), np.sort(sel_full, axis=0), atol=1e-6)
+
+
+def test_contact_band_erodes_only_contours_that_continue_onto_a_touching_surface() -> None:
+    depth = np.full((120, 160), 3.0, np.float32)  # far background
+    depth[40:80, 20:100] = 1.5  # the object, and at columns 20-59 the surface it rests on, at the same depth
+    mask = np.zeros(depth.shape, bool)
+    mask[40:80, 60:100] = True  # the object's mask; its left contour runs onto the touching surface
+    band = contact_band(depth, mask, 0.05, 0.0, 2)
+    assert band[40:80, 60:62].all() and not band[40:80, 62:].any()  # two columns on the left, nothing elsewhere
+    leg = np.full((120, 160), 3.0, np.float32)
+    leg[20:100, 96:100] = 1.5  # a thin leg in front of the background: every contour is a depth jump
+    assert not contact_band(leg, leg < 2, 0.05, 0.0, 2).any()
+
+
+def test_contact_erosion_removes_points_on_the_touching_surface_only() -> None:
+    camera = build_camera_pair(DEPTH, COLOR, None)
+    mask = np.zeros((968, 1296), bool)
+    mask[300:700, 400:1000] = True
+    footprint = mask[np.clip(camera.color_v, 0, None)[:, None], np.clip(camera.color_u, 0, None)[None, :]]
+    rows, cols = np.nonzero(footprint)
+    depth = np.full((480, 640), 3.0, np.float32)
+    depth[footprint] = 1.5
+    depth[rows.min() : rows.max() + 1, cols.min() - 20 : cols.min()] = 1.5  # the touching surface on the left
+    base = masked_frame_points(depth, mask, camera, np.eye(4), FrameFilter())
+    eroded = masked_frame_points(depth, mask, camera, np.eye(4), FrameFilter(contact_erode_px=3))
+    height = rows.max() - rows.min() + 1
+    assert len(base) - len(eroded) == 3 * height  # three columns along the left contour, nothing elsewhere
+    assert eroded[:, 0].min() > base[:, 0].min()
+    assert eroded[:, 0].max() == base[:, 0].max()

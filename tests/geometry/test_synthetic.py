@@ -59,12 +59,6 @@ def test_clean_sensor_oracle_masks_reach_iou_09_on_90_percent(synthetic_root: Pa
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured 0.41 (9/22) with the defaults (B2's chain 0.36, B's 0.27): independent per-frame pose jitter "
-    "(1 cm, 0.4 deg) alone caps raw fusion with perfect masks at 0.45 and the vote at 0.73; depth noise alone caps raw "
-    "at 0.27",
-)
 def test_noisy_sensor_with_6px_spill_reaches_iou_07_on_80_percent(
     synthetic_root: Path, synth_noisy: SceneModel
 ) -> None:

@@ -42,18 +42,16 @@ SCENE = "scene0050_00"
 OBJECTS = (8, 9, 10, 11, 28)
 SYNTH_SCENE, SYNTH_SEED, SYNTH_FRAMES = "bench_synth", 5, 300
 OPTION_SETS: dict[str, dict[str, object]] = {
-    "reference": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": None},
-    "erode_only": {"drop_depth_edges": False},
-    "depth_edges_only": {"erode_px": 0},
-    "max_depth_4m_only": {"erode_px": 0, "drop_depth_edges": False, "max_depth_m": 4.0},
-    "b_defaults_erode4_both_edges_no_vote": {
-        "erode_px": 4, "depth_edge_side": "both", "edge_band_px": 2, "depth_edge_rel": 0.0,
-        "consistency_min_fraction": None, "sor_voxel_m": None, "sor_std_ratio": 1.5,
+    "reference": {
+        "contact_erode_px": 0, "drop_depth_edges": False, "consistency_min_fraction": None, "sor_confirm_views": None,
+        "sor_std_ratio": 1.5, "sor_voxel_m": None, "dbscan_keep_fraction": None, "smooth_thickness_factor": None,
     },
-    "b2_defaults_sor25_largest_cluster": {"sor_std_ratio": 2.5, "dbscan_keep_fraction": None},
-    "default_largest_cluster_only": {"dbscan_keep_fraction": None},
-    "default_sor25_confirm3": {"sor_std_ratio": 2.5, "sor_confirm_views": 3},
+    "b3_previous_default": {"contact_erode_px": 0, "sor_confirm_views": None, "smooth_thickness_factor": None},
+    "default_without_contact_erosion": {"contact_erode_px": 0},
+    "default_without_confirmation": {"sor_confirm_views": None},
+    "default_without_smoothing": {"smooth_thickness_factor": None},
     "default_without_vote": {"consistency_min_fraction": None},
+    "default_erode2": {"erode_px": 2, "contact_erode_px": 0},
     "default": {},
 }
 

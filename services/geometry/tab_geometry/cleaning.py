@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import open3d as o3d
+from scipy.spatial import cKDTree
 
 from tab_geometry.camera import check_shape
 
@@ -58,6 +59,44 @@ def voxel_groups(points: np.ndarray, voxel_m: float) -> tuple[np.ndarray, np.nda
     return sums / counts[:, None], inverse
 
 
+def surface_thickness(points: np.ndarray, voxel_m: float = 0.01, neighbors: int = 16, samples: int = 512) -> float:
+    """Median over sampled 1 cm voxel centroids of the local surface's RMS thickness (m): the square root of the
+    smallest eigenvalue of the covariance of the `neighbors` nearest centroids. ~0.5 mm for a clean sensor, ~5-10 mm
+    for real and noisy scans (depth noise plus pose error); 0 when too few points to tell. Seeded: deterministic."""
+    check_shape(points, ("N", 3), "points")
+    centres, _ = voxel_groups(np.asarray(points, dtype=np.float64), voxel_m)
+    if len(centres) <= neighbors:
+        return 0.0
+    pick = seeded_subsample(len(centres), samples, 0)
+    _, idx = cKDTree(centres).query(centres[pick], k=neighbors)
+    local = centres[idx] - centres[idx].mean(axis=1, keepdims=True)
+    cov = np.einsum("sni,snj->sij", local, local) / neighbors
+    return float(np.median(np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, 0], 0.0))))
+
+
+def smooth_surface(points: np.ndarray, radius_m: float, voxel_m: float = 0.01) -> np.ndarray:
+    """(V, 3) float32: the voxel centroids of (N, 3) `points`, each moved to the point-weighted mean of the centroids
+    within `radius_m`.
+
+    Depth noise and per-frame pose error spread a fused surface into a slab a few centimetres thick, and the box (the
+    cloud's extremes) grows by the slab's tails on every side. Averaging over a neighbourhood puts each face at the
+    slab's middle, as a TSDF would; faces keep their position, only edges and thin tips pull in by a fraction of the
+    radius.
+    """
+    check_shape(points, ("N", 3), "points")
+    if len(points) == 0:
+        return np.zeros((0, 3), np.float32)
+    centres, inverse = voxel_groups(np.asarray(points, dtype=np.float64), voxel_m)
+    weights = np.bincount(inverse, minlength=len(centres)).astype(np.float64)
+    pairs = cKDTree(centres).query_pairs(radius_m, output_type="ndarray")
+    rows = np.concatenate([np.arange(len(centres)), pairs[:, 0], pairs[:, 1]])
+    cols = np.concatenate([np.arange(len(centres)), pairs[:, 1], pairs[:, 0]])
+    w = weights[cols]
+    total = np.bincount(rows, weights=w, minlength=len(centres))
+    sums = np.stack([np.bincount(rows, weights=w * centres[cols, k], minlength=len(centres)) for k in range(3)], 1)
+    return (sums / total[:, None]).astype(np.float32)
+
+
 def main_clusters(
     points: np.ndarray,
     eps_m: float,
@@ -97,4 +136,11 @@ def main_clusters(
     return np.nonzero((labels >= 0) & kept[np.maximum(labels, 0)])[0]
 
 
-__all__ = ["main_clusters", "seeded_subsample", "statistical_inliers", "voxel_groups"]
+__all__ = [
+    "main_clusters",
+    "seeded_subsample",
+    "smooth_surface",
+    "statistical_inliers",
+    "surface_thickness",
+    "voxel_groups",
+]

@@ -27,6 +27,7 @@ class FrameFilter:
     edge_band_px: int = 1
     edge_side: str = "both"
     max_depth_m: float | None = None
+    contact_erode_px: int = 0
 
 
 def erode_mask(mask: np.ndarray, radius_px: int) -> np.ndarray:
@@ -146,8 +147,39 @@ def _registered_hits(
     p0, q0 = max(r0 - pad, 0), max(c0 - pad, 0)
     valid = _valid_depth(depth_m[p0 : r1 + pad, q0 : c1 + pad], filt)[r0 - p0 : r1 - p0, c0 - q0 : c1 - q0]
     hit = crop[cv[r0:r1, None] - y0, cu[None, c0:c1] - x0]
+    if filt.contact_erode_px > 0:
+        k = filt.contact_erode_px
+        a0, b0 = max(r0 - 1, 0), max(c0 - 1, 0)
+        d = depth_m[a0 : r1 + 1, b0 : c1 + 1]
+        m = np.zeros(d.shape, dtype=bool)
+        m[r0 - a0 : r0 - a0 + hit.shape[0], c0 - b0 : c0 - b0 + hit.shape[1]] = hit
+        hit = hit & ~contact_band(d, m, filt.depth_edge_m, filt.depth_edge_rel, k)[
+            r0 - a0 : r0 - a0 + hit.shape[0], c0 - b0 : c0 - b0 + hit.shape[1]
+        ]
     v, u = np.nonzero(valid & hit)
     return v + r0, u + c0
+
+
+def contact_band(depth_m: np.ndarray, mask: np.ndarray, jump_m: float, rel: float, band_px: int) -> np.ndarray:
+    """(H, W) bool: mask pixels within `band_px` of a contour pixel whose outside neighbour continues its surface.
+
+    Where a mask's contour has no depth jump the mask has run onto a surface the object touches (a bed under a pillow,
+    the floor under a box): that is where a segmenter's spill lands. Contours at depth jumps (an object in front of a
+    far background, thin legs and stems) are left alone; the far-side trim handles them.
+    """
+    inside = mask & (depth_m > 0)
+    cont = np.zeros(mask.shape, dtype=bool)
+    h, w = mask.shape
+    for dv, du in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+        src = (slice(max(dv, 0), h + min(dv, 0)), slice(max(du, 0), w + min(du, 0)))
+        dst = (slice(max(-dv, 0), h + min(-dv, 0)), slice(max(-du, 0), w + min(-du, 0)))
+        d_in, d_out = depth_m[dst], depth_m[src]
+        near = np.minimum(d_in, d_out)
+        cont[dst] |= inside[dst] & ~mask[src] & (d_out > 0) & (np.abs(d_in - d_out) <= jump_m + rel * near)
+    if not cont.any():
+        return cont
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * band_px - 1, 2 * band_px - 1))
+    return cv2.dilate(cont.view(np.uint8), kernel).astype(bool) & mask
 
 
 def fuse(clouds: list[np.ndarray]) -> np.ndarray:
@@ -157,4 +189,4 @@ def fuse(clouds: list[np.ndarray]) -> np.ndarray:
     return np.concatenate(clouds, axis=0).astype(np.float32, copy=False)
 
 
-__all__ = ["FrameFilter", "depth_edges", "erode_mask", "far_side_edges", "fuse", "masked_frame_points"]
+__all__ = ["FrameFilter", "contact_band", "depth_edges", "erode_mask", "far_side_edges", "fuse", "masked_frame_points"]

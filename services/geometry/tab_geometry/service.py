@@ -19,7 +19,14 @@ from tab_common.artifacts import resolve_ref
 from tab_common.errors import InvalidInput
 from tab_geometry.boxes import Box, aabb, gravity_obb
 from tab_geometry.camera import round_pixels_in_image
-from tab_geometry.cleaning import main_clusters, seeded_subsample, statistical_inliers, voxel_groups
+from tab_geometry.cleaning import (
+    main_clusters,
+    seeded_subsample,
+    smooth_surface,
+    statistical_inliers,
+    surface_thickness,
+    voxel_groups,
+)
 from tab_geometry.consistency import ConsistencyParams, MaskView, consistent_points
 from tab_geometry.depth_cache import DepthCache
 from tab_geometry.errors import (
@@ -65,6 +72,9 @@ from tab_schemas.geometry import (
 )
 from tab_schemas.scene import FrameRecord, SceneModel
 
+SMOOTH_VOXEL_M = 0.01
+"""Voxel of the surface smoothing; a radius below it leaves the cloud as it is."""
+
 PROFILE_POINTS = 512
 """Cloud points projected per frame to find the object's front along each anchor's line of sight."""
 
@@ -83,6 +93,7 @@ def frame_filter(options: ReconstructOptions) -> FrameFilter:
         edge_band_px=options.edge_band_px,
         edge_side=options.depth_edge_side,
         max_depth_m=options.max_depth_m,
+        contact_erode_px=options.contact_erode_px,
     )
 
 
@@ -107,9 +118,9 @@ def consistent(
 
 def clean_cloud(
     raw: np.ndarray, options: ReconstructOptions, confirmed: np.ndarray | None = None
-) -> tuple[np.ndarray, dict[str, int]]:
-    """Seeded subsample, SOR (sparing the `confirmed` points), main DBSCAN clusters of (N, 3) `raw`; the kept points
-    and the count after each stage."""
+) -> tuple[np.ndarray, dict[str, float]]:
+    """Seeded subsample, SOR (sparing the `confirmed` points), main DBSCAN clusters of (N, 3) `raw`, then the
+    noise-adaptive smoothing; the kept points, the count after each stage and the smoothing radius."""
     idx = seeded_subsample(len(raw), options.max_points, options.seed)
     sub = raw[idx]
     keep = np.zeros(len(sub), dtype=bool)
@@ -122,7 +133,13 @@ def clean_cloud(
             sor, options.dbscan_eps_m, options.dbscan_min_points, options.voxel_m, options.dbscan_keep_fraction
         )
     ]
-    return final, {"after_subsample": len(sub), "after_sor": len(sor), "after_dbscan": len(final)}
+    counts = {"after_subsample": len(sub), "after_sor": len(sor), "after_dbscan": len(final)}
+    if options.smooth_thickness_factor is not None and len(final):
+        radius = min(options.smooth_thickness_factor * surface_thickness(final), options.smooth_max_radius_m)
+        if radius > SMOOTH_VOXEL_M:
+            final = smooth_surface(final, radius, SMOOTH_VOXEL_M)
+        counts["smooth_radius_mm"] = round(radius * 1e3, 2)
+    return final, counts
 
 
 class GeometryService:

@@ -29,6 +29,11 @@ class ReconstructOptions(StrictModel):
         default=0, ge=0, le=30, description="Mask erosion before lookup (colour pixels); 0: the consistency vote "
         "removes spill instead, without cutting thin parts."
     )
+    contact_erode_px: int = Field(
+        default=1, ge=0, le=15, description="Erode the mask by this many depth pixels only along contours without a "
+        "depth jump, where a segmenter's spill runs onto a touching surface (bed under a pillow, floor under a box); "
+        "0: off. Contours at depth jumps (thin legs before a far background) keep their pixels. Registered cameras."
+    )
     drop_depth_edges: bool = Field(default=True, description="Drop pixels at depth discontinuities.")
     depth_edge_m: float = Field(default=0.05, gt=0, description="Neighbour depth jump that marks an edge.")
     depth_edge_side: Literal["both", "far"] = Field(
@@ -52,18 +57,18 @@ class ReconstructOptions(StrictModel):
         description="Run SOR on voxel centroids of this size (even density, so thin parts survive); None: on points.",
     )
     consistency_min_fraction: float | None = Field(
-        default=0.7,
+        default=0.6,
         gt=0,
         le=1,
         description="Multi-view mask vote: keep a point if at least this fraction of the other masked frames "
         "observing it agree (in the mask, not in front of the surface); None: off.",
     )
     sor_confirm_views: int | None = Field(
-        default=None,
+        default=3,
         ge=1,
         description="Spare from SOR the points every observing masked frame agrees with and at least this many see on "
-        "their surface (within consistency_free_space_m); None: off. 3 helps oracle masks (docs/geometry.md) but "
-        "also spares consistent segmenter spill: off by default.",
+        "their surface (within consistency_free_space_m); None: off. Keeps sparse but real surfaces (a tv's back) "
+        "that SOR would drop (docs/geometry.md).",
     )
     consistency_voxel_m: float = Field(default=0.01, gt=0, le=0.1, description="Vote on voxel centroids of this size.")
     consistency_occlusion_m: float = Field(
@@ -81,6 +86,12 @@ class ReconstructOptions(StrictModel):
         description="Also keep every DBSCAN cluster with at least this fraction of the largest one's points (a "
         "plant's pot and foliage split at the stem); None: the largest only (reference).",
     )
+    smooth_thickness_factor: float | None = Field(
+        default=8.0, gt=0, le=20, description="Noise-adaptive surface smoothing: average the cleaned cloud's 1 cm "
+        "voxel centroids over a radius of this many times its measured surface thickness (clean sensors: no change; "
+        "noisy ones: faces move to the middle of their noise slab instead of its tails); None: off."
+    )
+    smooth_max_radius_m: float = Field(default=0.05, gt=0, le=0.1, description="Cap on the smoothing radius.")
     voxel_m: float | None = Field(
         default=0.02,
         gt=0,
@@ -106,6 +117,7 @@ class ReconstructStats(StrictModel):
     after_subsample: int
     after_sor: int
     after_dbscan: int
+    smooth_radius_mm: float | None = Field(default=None, description="Radius the noise-adaptive smoothing used.")
     extent: Vec3 | None
     centroid: Vec3 | None
     timings_ms: dict[str, float] = Field(default_factory=dict, description="Wall time per stage.")

@@ -7,10 +7,18 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
-from tab_agent.pipeline.tools_build import MGE_MAX_POINT_PROMPTS, STE_WINDOW
+from tab_agent.pipeline.meter import Meter
+from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import PipelineState, Track
+from tab_agent.pipeline.tools_build import MGE_MAX_POINT_PROMPTS, STE_WINDOW, _off_target
+from tab_agent.pipeline.toolset import default_registry
+from tab_agent.pipeline.trace import Trace
+from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import GroundTruth, ReferringQuery
@@ -49,7 +57,9 @@ async def test_skill_planner_grounds_most_queries_and_react_gives_the_same_boxes
     assert len(jobs) >= 30 and any(q.unique for _, q in jobs) and any(not q.unique for _, q in jobs)
     async with service_stack(scenes.root) as clients:
         results = [await _ground(clients, scenes.root, sid, q.description, f"s{i}") for i, (sid, q) in enumerate(jobs)]
-        hits = [_iou(scenes, sid, q, r) >= 0.5 for (sid, q), r in zip(jobs, results, strict=True)]
+        ious = [_iou(scenes, sid, q, r) for (sid, q), r in zip(jobs, results, strict=True)]
+        hits = [x >= 0.5 for x in ious]
+        print(f"skill planner: {sum(hits)}/{len(jobs)} at IoU >= 0.5, mean IoU {sum(ious) / len(ious):.3f}")
         assert sum(hits) >= 0.9 * len(jobs)
         # every 4th job (10, both scenes, unique and multiple); all 40 agree when run (see the pipeline's report)
         for i, ((sid, q), skill) in list(enumerate(zip(jobs, results, strict=True)))[::4]:
@@ -112,6 +122,7 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
                     assert r.ste_frames == [r.reference_frame] and r.mge_frames == []
                 ious.append(_iou(scenes, "synthN", q, r))
             means[row] = sum(ious) / len(ious)
+    print("ablation mean IoU:", {k: round(v, 4) for k, v in means.items()})
     assert means["d"] > means["a"], means
     if not all(means["d"] > means[row] for row in "bc"):
         # Known shortfall (issue 7): on this scene the full method ties "MGE only" (0.8152 vs 0.8152 measured).
@@ -217,3 +228,44 @@ async def test_cancel_stops_model_calls(scenes: Scenes) -> None:
         with pytest.raises(JobCancelled):
             await asyncio.wait_for(task, 5)
     assert sum(clients.vlm.calls.values()) + sum(clients.vision.calls.values()) <= calls_at_cancel + 1
+
+
+def _track(root: Path, job: str, frame: int, inst: np.ndarray, oid: int) -> Track:
+    """A track of object `oid` in `frame` from the ground-truth instance image, its mask written as an artifact."""
+    mask = (inst == oid + 1).astype(np.uint8) * 255
+    ref = f"jobs/{job}/gt_masks/{frame:05d}_{oid}.png"
+    (root / ref).parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(root / ref), mask)
+    x, y, w, h = cv2.boundingRect(mask)
+    return Track(frame=frame, box_xyxy=[x, y, x + w, y + h], mask=ref, instance_id=oid)
+
+
+async def test_ste_drops_a_track_that_moved_to_another_instance_is_dropped(scenes: Scenes) -> None:
+    root, scene = scenes.root, load_scene(scenes.root, "synthA")
+    gt = load_ground_truth(root, scene)
+    by_label: dict[str, list[int]] = {}
+    for o in gt.objects:
+        if not o.structural:
+            by_label.setdefault(o.label, []).append(o.id)
+    # two instances of one class that are both well visible in several frames
+    pairs = []
+    images = {r.index: load_instance_mask(root, scene, r) for r in scene.valid_frames}
+    for ids in by_label.values():
+        for a in ids:
+            for b in ids:
+                both = [f for f, im in images.items() if (im == a + 1).sum() > 3000 and (im == b + 1).sum() > 3000]
+                if a != b and len(both) >= 3:
+                    pairs.append((a, b, both))
+    assert pairs, "the synthetic scene has no two visible instances of one class"
+    target, other, frames = pairs[0]
+    ref_frame, on_frame, off_frame = frames[0], frames[1], frames[-1]
+    job = "offtarget"
+    reference = _track(root, job, ref_frame, images[ref_frame], target)
+    tracks = [_track(root, job, on_frame, images[on_frame], target),
+              _track(root, job, off_frame, images[off_frame], other)]
+    async with service_stack(root) as clients:
+        ctx = FakeContext(job_id=job, data_root=root, clients=clients)
+        request = GroundRequest(scene_id="synthA", query="the chair")
+        run = Run(ctx=ctx, state=PipelineState(request=request, scene=scene, job_id=job), registry=default_registry(),
+                  trace=Trace(job, "skill", request.query), meter=Meter(ctx))
+        assert await _off_target(run, reference, tracks) == {off_frame}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import itertools
 from collections.abc import Sequence
 
 from pydantic import Field
@@ -23,6 +24,7 @@ from tab_agent.pipeline.helpers import (
 from tab_agent.pipeline.meter import (
     GEOMETRY_BBOX,
     GEOMETRY_CENTROID,
+    GEOMETRY_PROJECT,
     GEOMETRY_RECONSTRUCT,
     VISION_SEGMENT_POINTS,
     VLM_VERIFY_TRACK,
@@ -40,7 +42,8 @@ from tab_schemas.geometry import (
     CentroidCompleteResponse,
     FrameVisibility,
     MaskedFrame,
-    ReconstructOptions,
+    ProjectRequest,
+    ProjectResponse,
     ReconstructRequest,
     ReconstructResponse,
     VisibilityOptions,
@@ -61,12 +64,10 @@ STE_WINDOW = 8
 MGE_MAX_POINT_PROMPTS = 30
 #: Box IoU with a target-class instance that a point-prompted mask needs to be kept.
 MGE_CLASS_IOU = 0.5
-#: Target-cloud cleaning until geometry's defaults (the source of truth, being re-tuned) match it: SOR on 2 cm
-#: voxel centroids keeps thin parts, DBSCAN at 0.2 m keeps an object of parts a few centimetres apart in one
-#: cluster. Measured: clean accuracy test 36/40 (defaults 31/40); noisy ablation, full method 0.81 (0.75).
-RECONSTRUCT_OPTIONS = ReconstructOptions(sor_voxel_m=0.02, dbscan_eps_m=0.2)
 #: Relative loss of preliminary extent along an axis beyond which the final cloud is rejected as a fragment.
 FINAL_SHRINK_TOLERANCE = 0.2
+#: A tracked box with more than this fraction of its area outside the projected reference box is another instance.
+MAX_OUTSIDE_PROJECTION = 0.5
 #: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
 CLIP_MAX = 8
 
@@ -84,6 +85,10 @@ class ExpansionOut(StrictModel):
     backward: int
     stops: dict[str, str] = Field(description="Why each direction stopped.")
     verified: int = Field(description="VLM verifications made.")
+    off_target: list[int] = Field(
+        default_factory=list, description="Accepted frames dropped because their instance is not where the "
+        "reference view's target projects (the track moved to a neighbouring instance)."
+    )
 
 
 async def vlm_frame_expansion(run: Run, args: ExpansionArgs) -> ExpansionOut:
@@ -92,10 +97,66 @@ async def vlm_frame_expansion(run: Run, args: ExpansionArgs) -> ExpansionOut:
         raise ToolUsageError("missing_prerequisite", "call segment_target_in_reference first")
     budget = state.options.ste_max_frames if args.max_frames is None else args.max_frames
     fwd, bwd = await _expand_from(run, state.reference, budget // 2, frozenset({state.reference.frame}))
-    state.ste = sorted([*fwd.accepted, *bwd.accepted], key=lambda t: t.frame)
+    accepted = sorted([*fwd.accepted, *bwd.accepted], key=lambda t: t.frame)
+    off = set() if state.reference_schedule else await _off_target(run, state.reference, accepted)
+    state.ste = [t for t in accepted if t.frame not in off]
     state.frame_sets["ste"] = [t.frame for t in state.collected]
     return ExpansionOut(frames="ste", count=len(state.ste), forward=len(fwd.accepted), backward=len(bwd.accepted),
-                        stops={"forward": fwd.stop, "backward": bwd.stop}, verified=fwd.verified + bwd.verified)
+                        stops={"forward": fwd.stop, "backward": bwd.stop}, verified=fwd.verified + bwd.verified,
+                        off_target=sorted(off))
+
+
+async def _off_target(run: Run, reference: Track, tracks: list[Track]) -> set[int]:
+    """Frames of `tracks` whose instance is not the reference view's target, judged by geometry: the target is
+    visible there but outside the tracked box, or most of the tracked box lies outside the target's projected box.
+
+    Temporal expansion is semantic: one wrong box association or VLM answer moves the track to a neighbouring
+    instance (chairs round a table), or a merged mask covers two of them, and every later frame follows, so the
+    fused cloud spans two objects (the ablation measured the full method 0.33 IoU below MGE alone on such queries).
+    The reference mask alone, back-projected and projected into the tracked frames, catches that with one
+    reconstruct, one visibility and one projection call, no model call.
+    """
+    if not tracks or reference.mask is None:
+        return set()
+    state = run.state
+    ref = await _reconstruct(run, [MaskedFrame(frame=reference.frame, mask=reference.mask)],
+                             f"{run.job_dir_ref}/reference.ply")
+    if ref.status != "ok" or ref.cloud is None or ref.stats.centroid is None or ref.stats.extent is None:
+        return set()
+    frames = [t.frame for t in tracks]
+    vis = await run.meter.call("geometry", GEOMETRY_CENTROID, CentroidCompleteRequest(
+        scene_id=state.scene.scene_id, cloud=ref.cloud, frames=frames,
+        options=VisibilityOptions(max_frames=len(frames), seed=state.options.seed)), CentroidCompleteResponse)
+    centre, half = ref.stats.centroid, [e / 2 for e in ref.stats.extent]
+    corners = [[c + s * h for c, s, h in zip(centre, signs, half, strict=True)]
+               for signs in itertools.product((-1.0, 1.0), repeat=3)]
+    proj = await run.meter.call("geometry", GEOMETRY_PROJECT, ProjectRequest(
+        scene_id=state.scene.scene_id, points=corners, frames=frames), ProjectResponse)
+    by_frame = {fv.frame: fv for fv in vis.frames}
+    rects = {p.frame: _rect(p.pixels) for p in proj.results if all(d > 0 for d in p.depths)}
+    off = set()
+    for t in tracks:
+        fv = by_frame.get(t.frame)
+        missed = fv is not None and fv.visible and bool(fv.prompts) and not _box_holds(t.box_xyxy, fv.prompts)
+        beyond = t.frame in rects and _outside_fraction(t.box_xyxy, rects[t.frame]) > MAX_OUTSIDE_PROJECTION
+        if missed or beyond:
+            off.add(t.frame)
+    return off
+
+
+def _rect(pixels: Sequence[Sequence[float]]) -> list[float]:
+    xs, ys = [p[0] for p in pixels], [p[1] for p in pixels]
+    return [min(xs), min(ys), max(xs), max(ys)]
+
+
+def _outside_fraction(box: Sequence[float], rect: Sequence[float]) -> float:
+    """Fraction of `box`'s area outside `rect` (both x0, y0, x1, y1)."""
+    area = max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0)
+    if area <= 0:
+        return 0.0
+    w = max(min(box[2], rect[2]) - max(box[0], rect[0]), 0.0)
+    h = max(min(box[3], rect[3]) - max(box[1], rect[1]), 0.0)
+    return 1.0 - w * h / area
 
 
 async def _expand_from(run: Run, seed: Track, per_direction: int, collected: frozenset[int]
@@ -289,7 +350,7 @@ def _shrank(prelim: ReconstructResponse, final: ReconstructResponse) -> bool:
 
 
 async def _reconstruct(run: Run, masks: list[MaskedFrame], out: str) -> ReconstructResponse:
-    body = ReconstructRequest(scene_id=run.state.scene.scene_id, frames=masks, options=RECONSTRUCT_OPTIONS, out=out)
+    body = ReconstructRequest(scene_id=run.state.scene.scene_id, frames=masks, out=out)
     return await run.meter.call("geometry", GEOMETRY_RECONSTRUCT, body, ReconstructResponse)
 
 
@@ -378,12 +439,15 @@ def _text_masks(known: dict[int, FrameInstances], chosen: list[int], by_frame: d
     return tracks
 
 
+def _box_holds(box: Sequence[float], prompts: Sequence[Sequence[float]]) -> bool:
+    """Whether an (x0, y0, x1, y1) box holds at least half of the point prompts (the projected target)."""
+    inside = sum(box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3] for p in prompts)
+    return 2 * inside >= len(prompts)
+
+
 def _instances_at(found: FrameInstances, prompts: Sequence[Sequence[float]]) -> list[Instance]:
     """Target-class instances whose box holds at least half of the point prompts (the projected target)."""
-    def inside(box: Sequence[float], p: Sequence[float]) -> bool:
-        return box[0] <= p[0] <= box[2] and box[1] <= p[1] <= box[3]
-
-    return [i for i in found.instances if 2 * sum(inside(i.box_xyxy, p) for p in prompts) >= len(prompts)]
+    return [i for i in found.instances if _box_holds(i.box_xyxy, prompts)]
 
 
 def _is_class_instance(found: FrameInstances, box: Sequence[float]) -> bool:
@@ -419,7 +483,6 @@ async def calculate_bbox(run: Run, args: BBoxArgs) -> BBoxOut:
 __all__ = [
     "CLIP_MAX",
     "MGE_MAX_POINT_PROMPTS",
-    "RECONSTRUCT_OPTIONS",
     "STE_WINDOW",
     "calculate_bbox",
     "centroid_complete",
