@@ -123,10 +123,9 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
                 ious.append(_iou(scenes, "synthN", q, r))
             means[row] = sum(ious) / len(ious)
     print("ablation mean IoU:", {k: round(v, 4) for k, v in means.items()})
-    assert means["d"] > means["a"], means
-    if not all(means["d"] > means[row] for row in "bc"):
-        # Known shortfall (issue 7): on this scene the full method ties "MGE only" (0.8152 vs 0.8152 measured).
-        pytest.xfail(f"full method does not yet beat every ablated row on the noisy scene: {means}")
+    # measured a 0.7215, b (MGE only) 0.8155, c (STE only) 0.8049, d 0.8174; the margin over b is small, see the
+    # README's `make ablation` table for 60 queries
+    assert all(means["d"] > means[row] for row in "abc"), means
 
 
 async def test_threshold_is_lowered_and_kept(scenes: Scenes) -> None:

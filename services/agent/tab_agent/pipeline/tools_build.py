@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import itertools
 from collections.abc import Sequence
 
 from pydantic import Field
@@ -24,7 +23,6 @@ from tab_agent.pipeline.helpers import (
 from tab_agent.pipeline.meter import (
     GEOMETRY_BBOX,
     GEOMETRY_CENTROID,
-    GEOMETRY_PROJECT,
     GEOMETRY_RECONSTRUCT,
     VISION_SEGMENT_POINTS,
     VLM_VERIFY_TRACK,
@@ -42,8 +40,6 @@ from tab_schemas.geometry import (
     CentroidCompleteResponse,
     FrameVisibility,
     MaskedFrame,
-    ProjectRequest,
-    ProjectResponse,
     ReconstructRequest,
     ReconstructResponse,
     VisibilityOptions,
@@ -66,8 +62,6 @@ MGE_MAX_POINT_PROMPTS = 30
 MGE_CLASS_IOU = 0.5
 #: Relative loss of preliminary extent along an axis beyond which the final cloud is rejected as a fragment.
 FINAL_SHRINK_TOLERANCE = 0.2
-#: A tracked box with more than this fraction of its area outside the projected reference box is another instance.
-MAX_OUTSIDE_PROJECTION = 0.5
 #: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
 CLIP_MAX = 8
 
@@ -107,56 +101,29 @@ async def vlm_frame_expansion(run: Run, args: ExpansionArgs) -> ExpansionOut:
 
 
 async def _off_target(run: Run, reference: Track, tracks: list[Track]) -> set[int]:
-    """Frames of `tracks` whose instance is not the reference view's target, judged by geometry: the target is
-    visible there but outside the tracked box, or most of the tracked box lies outside the target's projected box.
+    """Frames of `tracks` whose box misses the reference view's target where geometry projects it (visible there).
 
     Temporal expansion is semantic: one wrong box association or VLM answer moves the track to a neighbouring
-    instance (chairs round a table), or a merged mask covers two of them, and every later frame follows, so the
-    fused cloud spans two objects (the ablation measured the full method 0.33 IoU below MGE alone on such queries).
-    The reference mask alone, back-projected and projected into the tracked frames, catches that with one
-    reconstruct, one visibility and one projection call, no model call.
+    instance (chairs round a table), and every later frame follows it, so the fused cloud spans two objects (the
+    ablation measured the full method 0.33 IoU below MGE alone on such queries). The reference mask alone,
+    back-projected and projected into the tracked frames, catches that with one reconstruct and one visibility
+    call, no model call.
     """
     if not tracks or reference.mask is None:
         return set()
     state = run.state
     ref = await _reconstruct(run, [MaskedFrame(frame=reference.frame, mask=reference.mask)],
                              f"{run.job_dir_ref}/reference.ply")
-    if ref.status != "ok" or ref.cloud is None or ref.stats.centroid is None or ref.stats.extent is None:
+    if ref.status != "ok" or ref.cloud is None:
         return set()
     frames = [t.frame for t in tracks]
-    vis = await run.meter.call("geometry", GEOMETRY_CENTROID, CentroidCompleteRequest(
+    resp = await run.meter.call("geometry", GEOMETRY_CENTROID, CentroidCompleteRequest(
         scene_id=state.scene.scene_id, cloud=ref.cloud, frames=frames,
         options=VisibilityOptions(max_frames=len(frames), seed=state.options.seed)), CentroidCompleteResponse)
-    centre, half = ref.stats.centroid, [e / 2 for e in ref.stats.extent]
-    corners = [[c + s * h for c, s, h in zip(centre, signs, half, strict=True)]
-               for signs in itertools.product((-1.0, 1.0), repeat=3)]
-    proj = await run.meter.call("geometry", GEOMETRY_PROJECT, ProjectRequest(
-        scene_id=state.scene.scene_id, points=corners, frames=frames), ProjectResponse)
-    by_frame = {fv.frame: fv for fv in vis.frames}
-    rects = {p.frame: _rect(p.pixels) for p in proj.results if all(d > 0 for d in p.depths)}
-    off = set()
-    for t in tracks:
-        fv = by_frame.get(t.frame)
-        missed = fv is not None and fv.visible and bool(fv.prompts) and not _box_holds(t.box_xyxy, fv.prompts)
-        beyond = t.frame in rects and _outside_fraction(t.box_xyxy, rects[t.frame]) > MAX_OUTSIDE_PROJECTION
-        if missed or beyond:
-            off.add(t.frame)
-    return off
-
-
-def _rect(pixels: Sequence[Sequence[float]]) -> list[float]:
-    xs, ys = [p[0] for p in pixels], [p[1] for p in pixels]
-    return [min(xs), min(ys), max(xs), max(ys)]
-
-
-def _outside_fraction(box: Sequence[float], rect: Sequence[float]) -> float:
-    """Fraction of `box`'s area outside `rect` (both x0, y0, x1, y1)."""
-    area = max(box[2] - box[0], 0.0) * max(box[3] - box[1], 0.0)
-    if area <= 0:
-        return 0.0
-    w = max(min(box[2], rect[2]) - max(box[0], rect[0]), 0.0)
-    h = max(min(box[3], rect[3]) - max(box[1], rect[1]), 0.0)
-    return 1.0 - w * h / area
+    by_frame = {fv.frame: fv for fv in resp.frames}
+    return {t.frame for t in tracks
+            if (fv := by_frame.get(t.frame)) is not None and fv.visible and fv.prompts
+            and not _box_holds(t.box_xyxy, fv.prompts)}
 
 
 async def _expand_from(run: Run, seed: Track, per_direction: int, collected: frozenset[int]
