@@ -12,12 +12,9 @@ import numpy as np
 import pytest
 
 from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
-from tab_agent.pipeline.meter import Meter
-from tab_agent.pipeline.run import Run
-from tab_agent.pipeline.state import PipelineState, Track
+from tab_agent.pipeline.runner import new_run
+from tab_agent.pipeline.state import Track
 from tab_agent.pipeline.tools_build import MGE_MAX_POINT_PROMPTS, STE_WINDOW, _off_target
-from tab_agent.pipeline.toolset import default_registry
-from tab_agent.pipeline.trace import Trace
 from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
@@ -239,7 +236,7 @@ def _track(root: Path, job: str, frame: int, inst: np.ndarray, oid: int) -> Trac
     return Track(frame=frame, box_xyxy=[x, y, x + w, y + h], mask=ref, instance_id=oid)
 
 
-async def test_ste_drops_a_track_that_moved_to_another_instance_is_dropped(scenes: Scenes) -> None:
+async def test_ste_drops_a_track_that_moved_to_another_instance(scenes: Scenes) -> None:
     root, scene = scenes.root, load_scene(scenes.root, "synthA")
     gt = load_ground_truth(root, scene)
     by_label: dict[str, list[int]] = {}
@@ -265,6 +262,4 @@ async def test_ste_drops_a_track_that_moved_to_another_instance_is_dropped(scene
     async with service_stack(root) as clients:
         ctx = FakeContext(job_id=job, data_root=root, clients=clients)
         request = GroundRequest(scene_id="synthA", query="the chair")
-        run = Run(ctx=ctx, state=PipelineState(request=request, scene=scene, job_id=job), registry=default_registry(),
-                  trace=Trace(job, "skill", request.query), meter=Meter(ctx))
-        assert await _off_target(run, reference, tracks) == {off_frame}
+        assert await _off_target(new_run(request, scene, ctx), reference, tracks) == {off_frame}

@@ -19,8 +19,16 @@ from tab_agent.pipeline.trace import Trace
 from tab_common.artifacts import atomic_write_bytes
 from tab_scenes.store import SceneNotFound, load_scene
 from tab_schemas.agent import GroundRequest, GroundResult, JobAccounting
+from tab_schemas.scene import SceneModel
 
 log = logging.getLogger(__name__)
+
+
+def new_run(request: GroundRequest, scene: SceneModel, ctx: JobContext) -> Run:
+    """A job's run: fresh state, the default tool registry, an empty trace and meter."""
+    return Run(ctx=ctx, state=PipelineState(request=request, scene=scene, job_id=ctx.job_id),
+               registry=default_registry(), trace=Trace(ctx.job_id, request.options.planner, request.query),
+               meter=Meter(ctx))
 
 
 async def run_grounding(request: GroundRequest, ctx: JobContext) -> GroundResult:
@@ -31,8 +39,7 @@ async def run_grounding(request: GroundRequest, ctx: JobContext) -> GroundResult
     except SceneNotFound as exc:
         raise PipelineFailure("scene_not_found", str(exc)) from exc
     opts = request.options
-    run = Run(ctx=ctx, state=PipelineState(request=request, scene=scene, job_id=ctx.job_id),
-              registry=default_registry(), trace=Trace(ctx.job_id, opts.planner, request.query), meter=Meter(ctx))
+    run = new_run(request, scene, ctx)
     await ctx.emit("stage", stage="pipeline", message=f"planner={opts.planner} ste={opts.ste} mge={opts.mge}")
     outcome: dict[str, object] = {"status": "running"}
     try:
