@@ -58,6 +58,19 @@ async def _serve(app: FastAPI) -> AsyncIterator[tuple[str, uvicorn.Server]]:
         await task
 
 
+async def _closed(url: str) -> None:
+    """Return once nothing accepts connections at `url` any more."""
+    host, port = url.removeprefix("http://").split(":")
+    while True:
+        try:
+            _, writer = await asyncio.open_connection(host, int(port))
+        except OSError:
+            return
+        writer.close()
+        await writer.wait_closed()
+        await asyncio.sleep(0.01)
+
+
 @asynccontextmanager
 async def _pool(urls: list[str], tmp_path: Path) -> AsyncIterator[ToolClientPool]:
     settings = isolated_settings("redis://127.0.0.1:9/0", tmp_path, vision_urls=urls, tool_attempts=4,
@@ -81,15 +94,16 @@ async def test_burst_is_spread_over_both_replicas(tmp_path: Path) -> None:
 async def test_replica_stopped_mid_burst_loses_no_call(tmp_path: Path) -> None:
     hits: Counter[str] = Counter()
 
-    async def stop_after(server: uvicorn.Server, served: int) -> None:
+    async def stop_after(server: uvicorn.Server, url: str, served: int) -> None:
         while hits["a"] < served:
             await asyncio.sleep(0.005)
         server.should_exit = True
+        await _closed(url)  # uvicorn notices should_exit on its next tick; until then "a" still answers
 
     async with _serve(_stub("a", hits)) as (a, server_a), _serve(_stub("b", hits)) as (b, _), \
             _pool([a, b], tmp_path) as pool:
         vision = pool.services["vision"]
-        stopper = asyncio.create_task(stop_after(server_a, 5))
+        stopper = asyncio.create_task(stop_after(server_a, a, 5))
         answers = await asyncio.gather(*(vision.call("/v1/echo", Echo(n=i), Answer) for i in range(40)))
         await stopper
         after = await asyncio.gather(*(vision.call("/v1/echo", Echo(n=i), Answer) for i in range(10)))
