@@ -35,6 +35,8 @@ class RunSummary:
     vlm_calls: float
     vlm_images: float
     vlm_prompt_tokens: float
+    vlm_prefilled_tokens: float
+    """Prompt tokens the VLM server computed (those it did not reuse from its prefix cache)."""
     vlm_completion_tokens: float
     vision_requests: float
     vision_frames: float
@@ -85,6 +87,8 @@ def summarise(records: list[ResultRecord]) -> RunSummary:
         vlm_calls=mean([_acc(a, "vlm", "model_calls") for a in acc]),
         vlm_images=mean([_acc(a, "vlm", "images") for a in acc]),
         vlm_prompt_tokens=mean([_acc(a, "vlm", "prompt_tokens") for a in acc]),
+        vlm_prefilled_tokens=mean([_acc(a, "vlm", "prompt_tokens") - _acc(a, "vlm", "cached_prompt_tokens")
+                                   for a in acc]),
         vlm_completion_tokens=mean([_acc(a, "vlm", "completion_tokens") for a in acc]),
         vision_requests=mean([float(sum(v for k, v in (a.get("requests_by_kind") or {}).items()
                                         if k.startswith("vision.") and k != "vision.marks")) for a in acc]),
@@ -100,7 +104,8 @@ def summarise(records: list[ResultRecord]) -> RunSummary:
 
 
 #: The work ratios reported beside the time ratio (reference / ours: > 1 means we do less).
-WORK_RATIOS = ("vlm_calls", "vlm_prompt_tokens", "vlm_images", "vision_frames", "model_busy_s", "critical_path_s")
+WORK_RATIOS = ("vlm_calls", "vlm_prompt_tokens", "vlm_prefilled_tokens", "vlm_images", "vision_frames",
+               "model_busy_s", "critical_path_s")
 
 
 def _ratio(a: float, b: float) -> float:

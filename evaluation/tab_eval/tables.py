@@ -35,6 +35,8 @@ def bench_markdown(r: dict[str, Any]) -> str:
         ("VLM calls", _f(r["ours_vlm_calls"]), _f(r["reference_vlm_calls"]), f"{_f(r['ratio_vlm_calls'], 2)}×"),
         ("VLM prompt tokens", f"{r['ours_vlm_prompt_tokens']:,.0f}", f"{r['reference_vlm_prompt_tokens']:,.0f}",
          f"{_f(r['ratio_prompt_tokens'], 2)}×"),
+        ("VLM prompt tokens prefilled (not from the prefix cache)", f"{r.get('ours_vlm_prefilled_tokens', 0):,.0f}",
+         f"{r.get('reference_vlm_prefilled_tokens', 0):,.0f}", f"{_f(r.get('ratio_vlm_prefilled_tokens'), 2)}×"),
         ("VLM images", _f(r["ours_vlm_images"]), _f(r["reference_vlm_images"]), f"{_f(r['ratio_vlm_images'], 2)}×"),
         ("vision frames computed", _f(r["ours_vision_frames"]), _f(r["reference_vision_frames"]),
          f"{_f(r['ratio_vision_frames'], 2)}×"),

@@ -11,6 +11,12 @@ VLM (the paper's Qwen3-VL-32B, Implementation Details), served by vLLM with cont
   * decode: the reply's tokens at `DECODE_S_PER_TOKEN` each; decoding is memory-bound, so at the small batches
     of one job the per-sequence step time hardly grows with the batch, and concurrent calls decode in parallel.
   * overhead: scheduling, detokenisation and HTTP per call.
+  * prefix cache: vLLM's automatic prefix caching (on by default since its V1 engine) keeps the KV blocks of
+    earlier prompts and skips the prefill of a request's longest cached prefix, images included (their blocks
+    are keyed by the image's content hash). `PrefixCache` keeps it at the granularity of the request's content
+    parts (a text part or an image, chained by hash, so a part hits only after the same parts before it), full
+    16-token blocks only, least recently used out first, blocks available once the request that computed them
+    finished its prefill (two concurrent requests with one new prefix both compute it).
 Vision (SAM3, 848M parameters): one batch at a time per replica (later requests queue), a batch of n frames
   costing `VISION_BATCH_S + VISION_FRAME_S * n`.
 
@@ -22,6 +28,10 @@ Where the constants come from (public figures, rounded):
   * DECODE 25 ms per token: one decode step streams the ~64 GB of BF16 weights through 3.35 TB/s HBM3 (~19 ms),
     plus attention and sampling; the same performance lab reports a mean TPOT of 43-88 ms at high concurrency.
   * OVERHEAD 30 ms per call.
+  * PREFIX CACHE 120,000 tokens: Qwen3-VL-32B has 64 layers with 8 KV heads of 128 dims, so a token's K and V
+    take 2 x 64 x 8 x 128 x 2 bytes = 256 KiB in BF16; on an 80 GB H100 at vLLM's default 90% memory, FP8
+    weights (~34 GB) and activations and the vision encoder (~6 GB) leave ~32 GB, about 120k tokens (the
+    `# GPU blocks` vLLM logs at start-up is the real figure of a deployment).
   * VISION 30 ms per frame in a batch, 60 ms per batch: SAM3's paper reports ~30 ms per image (100+ objects) on
     an H200; a hosted SAM3 (docs.prodia.com, inference.sam3.segment.v1) measures ~88 ms per single-image request
     on an H100, i.e. ~60 ms of per-request cost on top of the per-image compute.
@@ -30,6 +40,9 @@ Where the constants come from (public figures, rounded):
 from __future__ import annotations
 
 import asyncio
+import hashlib
+from collections import OrderedDict
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 PREFILL_TOKENS_PER_S = 6000.0
@@ -37,6 +50,13 @@ DECODE_S_PER_TOKEN = 0.025
 CALL_OVERHEAD_S = 0.03
 VISION_BATCH_S = 0.06
 VISION_FRAME_S = 0.03
+PREFIX_CACHE_TOKENS = 120_000
+#: vLLM's KV block size: only whole blocks of a prefix are cached and reused.
+BLOCK_TOKENS = 16
+
+#: One content part of a prompt as the prefix cache sees it: (content key, tokens). The key is the text itself
+#: or an image's content hash, with the role of the message that opens at this part.
+PromptPart = tuple[str, int]
 
 
 @dataclass
@@ -101,6 +121,55 @@ class ProcessorSharing:
         return len(self._jobs)
 
 
+def _chain(parts: Sequence[PromptPart]) -> list[tuple[str, int]]:
+    """Each part's key chained with every part before it: a hit means the whole prefix up to it matched."""
+    out, h = [], hashlib.sha256()
+    for key, tokens in parts:
+        h.update(key.encode("utf-8", "surrogatepass"))
+        h.update(b"\x00")
+        out.append((h.copy().hexdigest(), tokens))
+    return out
+
+
+@dataclass
+class PrefixCache:
+    """The KV blocks of earlier prompts, `capacity_tokens` at most, least recently used evicted first."""
+
+    capacity_tokens: int
+    _blocks: OrderedDict[str, int] = field(default_factory=OrderedDict)
+    _used: int = 0
+
+    def cached_tokens(self, parts: Sequence[PromptPart]) -> int:
+        """Tokens of the longest cached prefix of `parts`, in whole blocks, and never the last token (vLLM
+        always computes at least one token to produce the first output)."""
+        hit = 0
+        total = sum(t for _, t in parts)
+        for key, tokens in _chain(parts):
+            if key not in self._blocks:
+                break
+            self._blocks.move_to_end(key)
+            hit += tokens
+        return max(0, min(hit - hit % BLOCK_TOKENS, total - 1))
+
+    def insert(self, parts: Sequence[PromptPart]) -> None:
+        """Keep `parts`' blocks (after their prefill), evicting the least recently used beyond capacity."""
+        if self.capacity_tokens <= 0:
+            return
+        for key, tokens in _chain(parts):
+            if key in self._blocks:
+                self._blocks.move_to_end(key)
+                continue
+            self._blocks[key] = tokens
+            self._used += tokens
+        while self._used > self.capacity_tokens and self._blocks:
+            _, tokens = self._blocks.popitem(last=False)
+            self._used -= tokens
+
+    @property
+    def used_tokens(self) -> int:
+        return self._used
+
+
 @dataclass
 class VLMLatency:
     """The simulated VLM's token-dependent wait per call: shared prefill, then per-sequence decode (the fixed
@@ -108,15 +177,31 @@ class VLMLatency:
 
     prefill_tokens_per_s: float = PREFILL_TOKENS_PER_S
     decode_s_per_token: float = DECODE_S_PER_TOKEN
+    prefix_cache_tokens: int = 0
     _prefill: ProcessorSharing = field(init=False)
+    _cache: PrefixCache = field(init=False)
 
     def __post_init__(self) -> None:
         self._prefill = ProcessorSharing(self.prefill_tokens_per_s)
+        self._cache = PrefixCache(self.prefix_cache_tokens)
 
-    async def wait(self, prompt_tokens: int, completion_tokens: int) -> None:
-        await self._prefill.serve(float(prompt_tokens))
+    def cached_tokens(self, parts: Sequence[PromptPart]) -> int:
+        """What the prefix cache holds of this prompt now (0 with the cache off)."""
+        return self._cache.cached_tokens(parts) if self.prefix_cache_tokens > 0 else 0
+
+    async def prefill(self, prompt_tokens: int, cached_tokens: int, parts: Sequence[PromptPart]) -> None:
+        """The prompt's uncached tokens at this call's share of the prefill rate; then its blocks are cached."""
+        await self._prefill.serve(float(max(0, prompt_tokens - cached_tokens)))
+        self._cache.insert(parts)
+
+    async def decode(self, completion_tokens: int) -> None:
         if self.decode_s_per_token > 0:
             await asyncio.sleep(self.decode_s_per_token * completion_tokens)
+
+    async def wait(self, prompt_tokens: int, completion_tokens: int) -> None:
+        """Prefill with nothing cached, then decode."""
+        await self.prefill(prompt_tokens, 0, ())
+        await self.decode(completion_tokens)
 
     def seconds_alone(self, prompt_tokens: int, completion_tokens: int) -> float:
         """What one call waits with nothing else in flight."""
@@ -130,18 +215,23 @@ def bench_env() -> dict[str, str]:
         "TAB_SIMVLM_PREFILL_TOKENS_PER_S": str(PREFILL_TOKENS_PER_S),
         "TAB_SIMVLM_DECODE_MS_PER_TOKEN": str(DECODE_S_PER_TOKEN * 1000),
         "TAB_SIMVLM_CALL_LATENCY_MS": str(CALL_OVERHEAD_S * 1000),
+        "TAB_SIMVLM_PREFIX_CACHE_TOKENS": str(PREFIX_CACHE_TOKENS),
         "TAB_VISION_ORACLE_BATCH_COST_S": str(VISION_BATCH_S),
         "TAB_VISION_ORACLE_FRAME_COST_S": str(VISION_FRAME_S),
     }
 
 
 __all__ = [
+    "BLOCK_TOKENS",
     "CALL_OVERHEAD_S",
     "DECODE_S_PER_TOKEN",
     "PREFILL_TOKENS_PER_S",
+    "PREFIX_CACHE_TOKENS",
     "VISION_BATCH_S",
     "VISION_FRAME_S",
+    "PrefixCache",
     "ProcessorSharing",
+    "PromptPart",
     "VLMLatency",
     "bench_env",
 ]

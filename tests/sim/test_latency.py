@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 
-from tab_sim.latency import ProcessorSharing, VLMLatency, bench_env
+from tab_sim.latency import BLOCK_TOKENS, PREFIX_CACHE_TOKENS, PrefixCache, ProcessorSharing, VLMLatency, bench_env
 
 #: Seconds a loaded machine may add to an asyncio timer.
 SLACK = 0.5
@@ -51,3 +51,45 @@ def test_vlm_latency_alone_and_the_bench_environment() -> None:
     env = bench_env()
     assert {"TAB_SIMVLM_PREFILL_TOKENS_PER_S", "TAB_SIMVLM_DECODE_MS_PER_TOKEN", "TAB_VISION_ORACLE_BATCH_COST_S",
             "TAB_VISION_ORACLE_FRAME_COST_S"} <= set(env)
+    assert env["TAB_SIMVLM_PREFIX_CACHE_TOKENS"] == str(PREFIX_CACHE_TOKENS)
+
+
+def test_prefix_cache_reuses_only_a_matching_prefix_in_whole_blocks() -> None:
+    cache = PrefixCache(capacity_tokens=10_000)
+    system, image_a, image_b = ("<system>t:judge", 40), ("<user>i:aaa", 1200), ("<user>i:bbb", 1200)
+    question = ("t:is it a chair?", 9)
+    assert cache.cached_tokens([system, image_a, question]) == 0
+    cache.insert([system, image_a, question])
+    # Same system prompt and image, another question: the first two parts, rounded down to 16-token blocks.
+    assert cache.cached_tokens([system, image_a, ("t:is it red?", 5)]) == (40 + 1200) // BLOCK_TOKENS * BLOCK_TOKENS
+    # The same image after another system prompt is another prefix: nothing reused.
+    assert cache.cached_tokens([("<system>t:other", 40), image_a, question]) == 0
+    assert cache.cached_tokens([system, image_b, question]) == 32  # only the system prompt's whole blocks
+    # A full hit still computes the last token.
+    assert cache.cached_tokens([system, image_a, question]) == 40 + 1200 + 9 - 1
+
+
+def test_prefix_cache_evicts_the_least_recently_used_beyond_capacity() -> None:
+    cache = PrefixCache(capacity_tokens=2500)
+    first, second = [("<user>i:1", 1200)], [("<user>i:2", 1200)]
+    cache.insert(first)
+    cache.insert(second)
+    assert cache.cached_tokens(first) > 0  # touches `first`: `second` is now the least recently used
+    cache.insert([("<user>i:3", 1200)])
+    assert cache.used_tokens <= 2500
+    assert cache.cached_tokens(first) > 0 and cache.cached_tokens(second) == 0
+
+
+async def test_prefill_skips_the_cached_prefix_and_caches_after_it() -> None:
+    model = VLMLatency(prefill_tokens_per_s=500.0, decode_s_per_token=0.0, prefix_cache_tokens=10_000)
+    parts = [("<system>t:judge", 96), ("<user>i:aaa", 400)]
+    loop = asyncio.get_running_loop()
+    start = loop.time()
+    await model.prefill(496, model.cached_tokens(parts), parts)
+    cold = loop.time() - start
+    cached = model.cached_tokens(parts)
+    start = loop.time()
+    await model.prefill(496, cached, parts)
+    warm = loop.time() - start
+    # cold: 496 tokens at 500/s; warm: one token (2 ms) plus what a loaded machine adds
+    assert cached == 495 and 0.99 <= cold < 0.992 + SLACK and warm < SLACK

@@ -4,10 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from tab_sim.vlm.reading import MARKERS as SIM_MARKERS
+from tab_sim.vlm.reading import SHARED_SYSTEM_MARKER, read_request
 from tab_vlm.backends.base import ImagePart
+from tab_vlm.backends.openai import message_payload
 from tab_vlm.prompts import MARKERS, PROMPT_KINDS, PromptError, build_messages, render_text
 
 IMG = ImagePart(jpeg=b"x", width=640, height=480)
@@ -72,3 +76,22 @@ def test_one_block_can_be_overridden(tmp_path: Path) -> None:
         '{% extends "tab_vlm/score.system.j2" %}{% block scale %}CUSTOM SCALE{% endblock %}')
     text = render_text("score.system.j2", tmp_path)
     assert "CUSTOM SCALE" in text and text.startswith(MARKERS["score"]) and "Perfect Match" not in text
+
+
+@pytest.mark.parametrize("kind", ["scene_filter", "score"])
+def test_shared_prefix_layout_puts_the_image_before_the_judgment(kind: str) -> None:
+    """Every judgment of one frame opens with the same system prompt and image (a prefix cache reuses them); the
+    judgment's own system text follows the image, and the simulated VLM still recognises it."""
+
+    system, user = build_messages(kind, [IMG], layout="shared_prefix", **_variables(kind))  # type: ignore[arg-type]
+    assert system.text.startswith(SHARED_SYSTEM_MARKER)
+    assert user.parts[0] is IMG and isinstance(user.parts[1], str) and user.parts[1].startswith(MARKERS[kind])
+    paper_system, paper_user = build_messages(kind, [IMG], **_variables(kind))  # type: ignore[arg-type]
+    assert paper_system.text.startswith(MARKERS[kind]) and paper_user.parts[0] is IMG
+    other = "score" if kind == "scene_filter" else "scene_filter"
+    other_system, other_user = build_messages(other, [IMG], layout="shared_prefix",  # type: ignore[arg-type]
+                                              **_variables(other))
+    assert other_system.text == system.text and other_user.parts[0] is IMG
+    jpeg = ImagePart(jpeg=cv2.imencode(".jpg", np.zeros((48, 64, 3), np.uint8))[1].tobytes(), width=64, height=48)
+    shared = build_messages(kind, [jpeg], layout="shared_prefix", **_variables(kind))  # type: ignore[arg-type]
+    assert read_request([message_payload(m) for m in shared]).kind == kind

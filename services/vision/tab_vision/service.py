@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TypeVar
@@ -150,12 +151,26 @@ class VisionService:
                 if use_cache:
                     CACHE_LOOKUPS.labels(endpoint, "miss").inc()
         cached = set(entries)
-        for batch in _batches(misses, self.batch_size):
-            results = self._call(backend_name, endpoint, len(batch), lambda b=batch: run(b))
-            work.model_calls += 1
-            work.computed += len(batch)
-            for f, dets in zip(batch, results, strict=True):
-                entries[f.record.index] = self._entry(f, backend_name, kind, keys[f.record.index], dets, need_masks)
+        batches = _batches(misses, self.batch_size)
+        # The model works on batch i+1 while this thread writes batch i's masks (a GPU would otherwise idle
+        # through the PNG encoding); one batch in flight at a time, in order.
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-batch") as model:
+            def submit(i: int) -> Future[list[list[Detection]]] | None:
+                if i >= len(batches):
+                    return None
+                batch = batches[i]
+                return model.submit(self._call, backend_name, endpoint, len(batch), lambda: run(batch))
+
+            pending = submit(0)
+            for i, batch in enumerate(batches):
+                assert pending is not None
+                results = pending.result()
+                pending = submit(i + 1)
+                work.model_calls += 1
+                work.computed += len(batch)
+                for f, dets in zip(batch, results, strict=True):
+                    entries[f.record.index] = self._entry(f, backend_name, kind, keys[f.record.index], dets,
+                                                          need_masks)
         out = [
             FrameInstances(frame=f.record.index, instances=list(entries[f.record.index].instances),
                            cached=f.record.index in cached)

@@ -23,6 +23,7 @@ from tab_schemas.vlm import (
     ParsedQuery,
     ParseQueryRequest,
     ParseQueryResponse,
+    PromptLayout,
     SceneFilterRequest,
     SceneFilterResponse,
     ScoreRequest,
@@ -98,7 +99,8 @@ class VLMService:
     async def scene_filter(self, req: SceneFilterRequest) -> SceneFilterResponse:
         async def one(frame: FrameImage) -> tuple[YesNoResult, ModelAccounting]:
             image = await self._load(frame.image)
-            messages = self._messages("scene_filter", [image], query=req.query, parsed=req.parsed.model_dump(),
+            messages = self._messages("scene_filter", [image], layout=req.layout, query=req.query,
+                                      parsed=req.parsed.model_dump(),
                                       scene_feature=req.parsed.scene_feature or req.query)
             j = await self._judge("scene_filter", "yes_no", messages, Constraint(choices=("yes", "no")),
                                   self.settings.max_tokens_yes_no, {}, frames=1)
@@ -111,7 +113,8 @@ class VLMService:
     async def score(self, req: ScoreRequest) -> ScoreResponse:
         async def one(frame: FrameImage) -> tuple[ScoreResult, ModelAccounting]:
             image = await self._load(frame.image)
-            messages = self._messages("score", [image], query=req.query, parsed=req.parsed.model_dump())
+            messages = self._messages("score", [image], layout=req.layout, query=req.query,
+                                      parsed=req.parsed.model_dump())
             constraint = Constraint(json_schema=ScoreReply.model_json_schema(), name="score")
             j = await self._judge("score", "score", messages, constraint, self.settings.max_tokens_score, {}, frames=1)
             answer: ScoreAnswer | None = j.parsed.value if j.parsed.status == "ok" else None
@@ -161,11 +164,13 @@ class VLMService:
         )
         reply = await self._call("chat", call)
         acc = ModelAccounting(model_calls=1, prompt_tokens=reply.prompt_tokens,
+                              cached_prompt_tokens=reply.cached_tokens,
                               completion_tokens=reply.completion_tokens, latency_ms=reply.latency_ms)
         return ChatResponse(content=reply.text, accounting=acc)
 
-    def _messages(self, kind: PromptKind, images: list[ImagePart], **variables: Any) -> tuple[Message, ...]:
-        return build_messages(kind, images, override_dir=self.settings.prompts_dir, **variables)
+    def _messages(self, kind: PromptKind, images: list[ImagePart], *, layout: PromptLayout = "per_tool",
+                  **variables: Any) -> tuple[Message, ...]:
+        return build_messages(kind, images, override_dir=self.settings.prompts_dir, layout=layout, **variables)
 
     async def _load(self, ref: str) -> ImagePart:
         return await asyncio.to_thread(self.images.load, ref)
@@ -179,6 +184,7 @@ class VLMService:
             call = ChatCall(tuple(history), max_tokens, self.settings.temperature, constraint)
             reply = await self._call(kind, call)
             acc += ModelAccounting(model_calls=1, images=call.images, prompt_tokens=reply.prompt_tokens,
+                                   cached_prompt_tokens=reply.cached_tokens,
                                    completion_tokens=reply.completion_tokens, latency_ms=reply.latency_ms,
                                    retries=1 if attempt else 0)
             parsed = parse_answer(answer, reply.text, context)

@@ -80,7 +80,8 @@ def _hull(K: np.ndarray, cam: np.ndarray) -> np.ndarray | None:
 
 
 def _fraction(labels: np.ndarray, obj: GTObject, visible: int, hull: np.ndarray | None, depth: float,
-              solid: np.ndarray, depth_of: np.ndarray) -> float:
+              occluder_depth: np.ndarray) -> float:
+    """`occluder_depth`: per pixel, the camera depth of the solid object it shows (inf elsewhere)."""
     if hull is None:
         return 1.0
     h, w = labels.shape
@@ -91,11 +92,10 @@ def _fraction(labels: np.ndarray, obj: GTObject, visible: int, hull: np.ndarray 
         return 1.0
     canvas = np.zeros((y1 - y0, x1 - x0), np.uint8)
     cv2.fillConvexPoly(canvas, hull - np.array([x0, y0], np.int32), 1)
-    inside = canvas.astype(bool)
-    crop = labels[y0:y1, x0:x1]
-    nearer = solid[crop] & (depth_of[crop] < depth) & (crop != obj.id + 1)
-    hull_in = float(inside.sum())
-    occluders = float((inside & nearer).sum())
+    inside = canvas.view(bool)
+    nearer = (occluder_depth[y0:y1, x0:x1] < depth) & (labels[y0:y1, x0:x1] != obj.id + 1)
+    hull_in = float(np.count_nonzero(inside))
+    occluders = float(np.count_nonzero(inside & nearer))
     outside = max(0.0, total - hull_in)
     fill = min(1.0, visible / max(1.0, hull_in - occluders))
     return float(min(1.0, visible / max(1.0, visible + fill * (occluders + outside))))
@@ -104,7 +104,7 @@ def _fraction(labels: np.ndarray, obj: GTObject, visible: int, hull: np.ndarray 
 def frame_views(scene: SceneModel, frame: FrameRecord, gt: GroundTruth, instances: np.ndarray,
                 min_pixels: int = MIN_VIEW_PIXELS) -> dict[int, ObjectView]:
     """{object id: view} of every object with at least `min_pixels` pixels in this frame's instance map."""
-    labels = instances.astype(np.int64)
+    labels = instances if instances.dtype.kind == "u" else instances.astype(np.int64)
     n = max(len(gt.objects), int(labels.max(initial=0))) + 1
     counts = np.bincount(labels.ravel(), minlength=n)
     by_id = {o.id: o for o in gt.objects}
@@ -114,22 +114,24 @@ def frame_views(scene: SceneModel, frame: FrameRecord, gt: GroundTruth, instance
     K = colour_intrinsics(scene, frame)
     T = world_to_colour_camera(scene, frame)
     depth = {o.id: float(_to_camera(T, np.asarray([o.center]))[0, 2]) if T is not None else 0.0 for o in shown}
-    solid = np.zeros(n, dtype=bool)
     depth_of = np.full(n, np.inf)
     for o in shown:
-        solid[o.id + 1] = not o.structural
-        depth_of[o.id + 1] = depth[o.id]
+        if not o.structural:
+            depth_of[o.id + 1] = depth[o.id]
+    occluder_depth = np.take(depth_of, labels) if T is not None else depth_of[:1]
     slices = ndimage.find_objects(labels)
     views: dict[int, ObjectView] = {}
     for obj in shown:
         sy, sx = slices[obj.id]
-        ys, xs = np.nonzero(labels[sy, sx] == obj.id + 1)
-        ys, xs = ys + sy.start, xs + sx.start
-        box = (float(xs.min()), float(ys.min()), float(xs.max() + 1), float(ys.max() + 1))
+        mine = labels[sy, sx] == obj.id + 1
+        # The label's bounding slices are its pixel box; the centroid from row and column counts (exact integers).
+        box = (float(sx.start), float(sy.start), float(sx.stop), float(sy.stop))
+        pixels = int(counts[obj.id + 1])
+        cx = float(np.dot(np.count_nonzero(mine, axis=0), np.arange(sx.start, sx.stop))) / pixels
+        cy = float(np.dot(np.count_nonzero(mine, axis=1), np.arange(sy.start, sy.stop))) / pixels
         hull = _hull(K, _to_camera(T, _corners(obj))) if T is not None else None
-        fraction = _fraction(labels, obj, int(counts[obj.id + 1]), hull, depth[obj.id], solid, depth_of)
-        views[obj.id] = ObjectView(obj, int(counts[obj.id + 1]), box, round(fraction, 4), depth[obj.id],
-                                   (float(xs.mean()), float(ys.mean())))
+        fraction = _fraction(labels, obj, pixels, hull, depth[obj.id], occluder_depth)
+        views[obj.id] = ObjectView(obj, pixels, box, round(fraction, 4), depth[obj.id], (cx, cy))
     return views
 
 

@@ -111,6 +111,9 @@ class ModelAccounting(BaseModel):
     frames: int = Field(default=0, description="Frames processed (vision) or shown (VLM).")
     cache_hits: int = 0
     prompt_tokens: int = 0
+    cached_prompt_tokens: int = Field(
+        default=0, description="Of `prompt_tokens`, those the VLM server reused from its prefix cache."
+    )
     completion_tokens: int = 0
     retries: int = 0
     latency_ms: float = 0.0

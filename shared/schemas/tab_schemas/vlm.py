@@ -29,6 +29,12 @@ def _check_query(value: str) -> str:
 
 Query = Annotated[str, Field(min_length=1, max_length=1000), AfterValidator(_check_query)]
 AnswerStatus = Literal["ok", "unparseable", "invalid"]
+PromptLayout = Literal["shared_prefix", "per_tool"]
+"""Where a per-frame judgment's instructions go. `per_tool` (the reference code's): each tool's own system
+prompt, then the image and the question. `shared_prefix`: one system prompt for every judgment, the image first
+and the tool's instructions after it, so that every judgment of one frame (and of later queries on the same
+scene) starts with the same tokens and a server with prefix caching computes that image once."""
+_LAYOUT_DESCRIPTION = "Prompt layout (tab_schemas.vlm.PromptLayout): the same judgment, a cacheable prefix or not."
 _RAW_DESCRIPTION = "The model's last reply text (for traces and debugging)."
 
 
@@ -64,6 +70,7 @@ class SceneFilterRequest(StrictModel):
     query: Query
     parsed: ParsedQuery
     frames: list[FrameImage] = Field(min_length=1, max_length=500)
+    layout: PromptLayout = Field(default="shared_prefix", description=_LAYOUT_DESCRIPTION)
 
 
 class YesNoResult(StrictModel):
@@ -82,6 +89,7 @@ class ScoreRequest(StrictModel):
     query: Query
     parsed: ParsedQuery
     frames: list[FrameImage] = Field(min_length=1, max_length=500)
+    layout: PromptLayout = Field(default="shared_prefix", description=_LAYOUT_DESCRIPTION)
 
 
 class ScoreResult(StrictModel):

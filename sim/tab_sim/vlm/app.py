@@ -1,13 +1,16 @@
 """The simulated VLM's HTTP surface: OpenAI `POST /v1/chat/completions` and `GET /v1/models`, plus `/sim/stats`.
 
 Latency model (for benchmarks): each call costs `call_latency_ms + image_latency_ms * images + extra_latency_ms`
-plus its tokens' time in `tab_sim.latency.VLMLatency` (prefill shared by the calls in flight, then decode), and
-at most `capacity` calls are served at once (a semaphore; excess calls wait), like a batching server.
+plus its tokens' time in `tab_sim.latency.VLMLatency` (the uncached part of the prompt prefilled at a rate shared
+by the calls in flight, then decode), and at most `capacity` calls are served at once (a semaphore; excess calls
+wait), like a batching server. The simulator works out its answer during the modeled prefill, not after it:
+its CPU time stands for no cost of the model it imitates.
 """
 
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import importlib
 import math
 import time
@@ -17,7 +20,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from tab_sim.latency import VLMLatency
+from tab_sim.latency import PromptPart, VLMLatency
 from tab_sim.vlm.config import SimVLMSettings
 from tab_sim.vlm.faults import apply_faults, request_rng
 from tab_sim.vlm.judge import Judge
@@ -53,18 +56,31 @@ def _planner_reply(messages: list[dict[str, str]], knowledge: SimKnowledge) -> s
     return str(policy.next_reply(messages, knowledge))
 
 
-def _usage(body: dict[str, Any], images: int, reply: str, per_image: int) -> dict[str, int]:
-    """Token estimate: characters / 4 of all text plus a fixed count per image."""
-    chars = 0
+def _prompt_parts(body: dict[str, Any], per_image: int) -> list[PromptPart]:
+    """The prompt as the prefix cache sees it: each text part keyed by its text (its tokens: characters / 4),
+    each image by its content hash; a message's first part carries its role."""
+    parts: list[PromptPart] = []
     for message in body.get("messages", []):
         content = message.get("content")
-        if isinstance(content, str):
-            chars += len(content)
-        else:
-            chars += sum(len(p.get("text", "")) for p in content or [] if p.get("type") == "text")
-    prompt = math.ceil(chars / 4) + per_image * images
+        items = [{"type": "text", "text": content}] if isinstance(content, str) else (content or [])
+        role = f"<{message.get('role')}>"
+        for item in items:
+            if item.get("type") == "text":
+                text = str(item.get("text", ""))
+                parts.append((role + "t:" + text, math.ceil(len(text) / 4)))
+            elif item.get("type") == "image_url":
+                url = str((item.get("image_url") or {}).get("url", ""))
+                parts.append((role + "i:" + hashlib.sha256(url.encode()).hexdigest(), per_image))
+            role = ""
+    return parts
+
+
+def _usage(parts: list[PromptPart], reply: str, cached: int) -> dict[str, Any]:
+    """Token counts as vLLM reports them, with the cached prefix in `prompt_tokens_details`."""
+    prompt = sum(tokens for _, tokens in parts)
     completion = max(1, math.ceil(len(reply) / 4))
-    return {"prompt_tokens": prompt, "completion_tokens": completion, "total_tokens": prompt + completion}
+    return {"prompt_tokens": prompt, "completion_tokens": completion, "total_tokens": prompt + completion,
+            "prompt_tokens_details": {"cached_tokens": cached}}
 
 
 def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge | None = None) -> FastAPI:
@@ -72,7 +88,8 @@ def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge |
     knowledge = knowledge or SimKnowledge(settings.data_dir, thumb_size=settings.thumb_size)
     judge = Judge(knowledge, settings)
     capacity = asyncio.Semaphore(settings.capacity)
-    tokens = VLMLatency(settings.prefill_tokens_per_s, settings.decode_ms_per_token / 1000.0)
+    tokens = VLMLatency(settings.prefill_tokens_per_s, settings.decode_ms_per_token / 1000.0,
+                        settings.prefix_cache_tokens)
     stats = CallStats()
     app = FastAPI(title="simulated VLM (test double, not a model)")
     app.state.stats = stats
@@ -101,20 +118,25 @@ def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge |
             stats.in_flight += 1
             stats.peak_in_flight = max(stats.peak_in_flight, stats.in_flight)
             try:
+                if read.kind == "planner" and read.images:
+                    return _error(400, "unrecognised prompt with images", "invalid_request_error")
                 delay = settings.call_latency_ms + settings.image_latency_ms * len(read.images)
                 await asyncio.sleep((delay + settings.extra_latency_ms) / 1000.0)
+                parts = _prompt_parts(body, settings.tokens_per_image)
+                cached = tokens.cached_tokens(parts)
+                prompt_tokens = sum(t for _, t in parts)
                 if read.kind == "planner":
-                    if read.images:
-                        return _error(400, "unrecognised prompt with images", "invalid_request_error")
-                    text = await asyncio.to_thread(_planner_reply, read.plain_messages, knowledge)
-                    if text is None:
-                        return _error(501, "no planner policy: tab_sim.vlm.react_policy is not installed",
-                                      "not_implemented")
+                    work = asyncio.to_thread(_planner_reply, read.plain_messages, knowledge)
                 else:
-                    answer = await asyncio.to_thread(judge.answer, read)
-                    text = apply_faults(answer, settings, request_rng(settings.seed, body))
-                usage = _usage(body, len(read.images), text, settings.tokens_per_image)
-                await tokens.wait(usage["prompt_tokens"], usage["completion_tokens"])
+                    work = asyncio.to_thread(judge.answer, read)
+                answer, _ = await asyncio.gather(work, tokens.prefill(prompt_tokens, cached, parts))
+                if answer is None:
+                    return _error(501, "no planner policy: tab_sim.vlm.react_policy is not installed",
+                                  "not_implemented")
+                text = answer if read.kind == "planner" else apply_faults(answer, settings,
+                                                                          request_rng(settings.seed, body))
+                usage = _usage(parts, text, cached)
+                await tokens.decode(usage["completion_tokens"])
             except UnreadableRequest as exc:
                 return _error(400, str(exc), "invalid_request_error")
             finally:

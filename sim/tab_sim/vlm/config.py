@@ -52,6 +52,10 @@ class SimVLMSettings(BaseSettings):
         "time; benchmarks: tab_sim.latency)."
     )
     decode_ms_per_token: float = Field(default=0.0, ge=0, description="Milliseconds per reply token per call.")
+    prefix_cache_tokens: int = Field(
+        default=0, ge=0, description="KV-cache tokens of the server's prefix cache (0: off; benchmarks: "
+        "tab_sim.latency)."
+    )
     clear_pixels: int = Field(default=20_000, ge=1, description="Pixels at which a target is 'clearly visible' (5).")
     tokens_per_image: int = Field(default=1200, ge=0, description="Prompt tokens counted per image.")
     thumb_size: tuple[int, int] = Field(default=(32, 24), description="Thumbnail (w, h) used to identify frames.")

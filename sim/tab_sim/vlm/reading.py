@@ -34,6 +34,24 @@ _TARGET_BOX = re.compile(r"target box[^\n]*?\[([-\d.,\s]+)\]")
 _MARK = re.compile(r"^ID (\d+): box \[([^\]]+)\]", re.MULTILINE)
 
 
+SHARED_SYSTEM_MARKER = "You are the visual judge of a 3D visual grounding agent."
+"""Opening of the vlm-proxy's shared system prompt: the judgment's own system text follows the first image."""
+
+
+def _kind_after_first_image(messages: list[dict[str, Any]]) -> SimKind:
+    """The shared-prefix layout: the kind is named by the text part right after the user message's image."""
+    for message in messages:
+        parts = message.get("content")
+        if message.get("role") != "user" or not isinstance(parts, list) or len(parts) < 2:
+            continue
+        if parts[0].get("type") == "image_url" and parts[1].get("type") == "text":
+            text = str(parts[1].get("text", ""))
+            for k, marker in MARKERS.items():
+                if text.startswith(marker):
+                    return k  # type: ignore[return-value]
+    raise UnreadableRequest("a shared-prefix request must name its judgment right after the image")
+
+
 class UnreadableRequest(ValueError):
     """The request is not something the simulated VLM can answer (400)."""
 
@@ -77,6 +95,8 @@ def read_request(messages: list[dict[str, Any]]) -> ReadRequest:
     """Classify by the system prompt and collect images (in order) with the box named before each."""
     system = " ".join(m["content"] for m in messages if m.get("role") == "system" and isinstance(m["content"], str))
     kind: SimKind = next((k for k, marker in MARKERS.items() if marker in system), "planner")  # type: ignore[assignment]
+    if kind == "planner" and system.startswith(SHARED_SYSTEM_MARKER):
+        kind = _kind_after_first_image(messages)
     texts: list[str] = []
     images: list[ShownImage] = []
     plain: list[dict[str, str]] = []

@@ -12,7 +12,7 @@ The uniform knobs (erosion/dilation, spill, miss rate, false positives, score ji
 profile. Everything is deterministic per (seed, scene, frame, prompt, object). `identity` hashes every setting,
 so the result cache never serves one configuration's answers to another. A latency model lets benchmarks
 stand in for a GPU: `batch_cost_s + frame_cost_s * frames` per call, one call at a time per backend (a GPU runs
-one batch at a time, so concurrent requests queue; tab_sim.latency).
+one batch at a time, so concurrent requests queue; tab_sim.latency), the simulator's own work hidden inside it.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import json
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Literal
 
@@ -213,11 +214,19 @@ class OracleBackend:
     def realistic(self) -> bool:
         return self.config.profile == "realistic"
 
-    def _pay_latency(self, n_frames: int) -> None:
+    @contextmanager
+    def _modeled_gpu(self, n_frames: int) -> Iterator[None]:
+        """One batch on the modeled GPU: batches run one at a time and each takes `batch_cost_s + frame_cost_s *
+        n` in all. The simulator's own CPU work runs inside that time, not after it: it stands for no cost of
+        the model, so a benchmark measures the modeled GPU (or the simulator, only where it is slower)."""
         cost = self.config.batch_cost_s + self.config.frame_cost_s * n_frames
-        if cost > 0:
-            with self._gpu:
-                time.sleep(cost)
+        if cost <= 0:
+            yield
+            return
+        with self._gpu:
+            start = time.perf_counter()
+            yield
+            time.sleep(max(0.0, cost - (time.perf_counter() - start)))
 
     def _degrade(self, inst: np.ndarray, object_id: int, rng: np.random.Generator,
                  box: tuple[float, float, float, float] | None) -> tuple[np.ndarray, tuple[int, int]]:
@@ -304,20 +313,20 @@ class OracleBackend:
     def segment(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
     ) -> list[list[Detection]]:
-        self._pay_latency(len(frames))
-        return [self._instances(f, prompt, threshold, with_masks) for f in frames]
+        with self._modeled_gpu(len(frames)):
+            return [self._instances(f, prompt, threshold, with_masks) for f in frames]
 
     def detect(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float
     ) -> list[list[Detection]]:
-        self._pay_latency(len(frames))
-        return [self._instances(f, prompt, threshold, with_masks=False) for f in frames]
+        with self._modeled_gpu(len(frames)):
+            return [self._instances(f, prompt, threshold, with_masks=False) for f in frames]
 
     def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
         """The instance under the first positive point inside the image, else the one filling most of the box;
         the same error model as text prompts (misses by size and occlusion, boundary error, spill)."""
-        self._pay_latency(len(frames))
-        return [self._under(f, q) for f, q in zip(frames, queries, strict=True)]
+        with self._modeled_gpu(len(frames)):
+            return [self._under(f, q) for f, q in zip(frames, queries, strict=True)]
 
     def _under(self, frame: FrameInput, query: PointQuery) -> Detection | None:
         inst, views = self.instance_map(frame), self.views(frame)

@@ -60,6 +60,8 @@ class Reply:
     prompt_tokens: int = 0
     completion_tokens: int = 0
     latency_ms: float = 0.0
+    cached_tokens: int = 0
+    """Prompt tokens the server reused from its prefix cache (vLLM's `usage.prompt_tokens_details`)."""
     extra: dict[str, Any] = field(default_factory=dict)
 
 

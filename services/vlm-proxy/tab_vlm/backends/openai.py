@@ -169,11 +169,13 @@ class OpenAIBackend:
         except (ValueError, KeyError, IndexError, TypeError) as exc:
             raise BackendUnavailable("VLM server sent a malformed chat completion") from exc
         usage = data.get("usage") or {}
+        details = usage.get("prompt_tokens_details") or {}
         return Reply(
             text=text,
             prompt_tokens=int(usage.get("prompt_tokens") or 0),
             completion_tokens=int(usage.get("completion_tokens") or 0),
             latency_ms=(time.perf_counter() - start) * 1000.0,
+            cached_tokens=int(details.get("cached_tokens") or 0) if isinstance(details, dict) else 0,
         )
 
     async def ready(self) -> tuple[bool, str]:

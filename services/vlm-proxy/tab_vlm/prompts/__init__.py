@@ -24,6 +24,7 @@ from jinja2 import (
     UndefinedError,
 )
 
+from tab_schemas.vlm import PromptLayout
 from tab_vlm.backends.base import ImagePart, Message
 
 PromptKind = Literal["parse_query", "scene_filter", "score", "verify_track", "select_mark"]
@@ -73,9 +74,14 @@ def render_text(name: str, override_dir: Path | None = None, **variables: Any) -
 
 
 def build_messages(
-    kind: PromptKind, images: list[ImagePart], *, override_dir: Path | None = None, **variables: Any
+    kind: PromptKind, images: list[ImagePart], *, override_dir: Path | None = None,
+    layout: PromptLayout = "per_tool", **variables: Any
 ) -> tuple[Message, ...]:
-    """System + user messages of `kind`; the user template's image slots take `images` in order."""
+    """System + user messages of `kind`; the user template's image slots take `images` in order.
+
+    With `layout="shared_prefix"` and a user template that opens with its image, the system message is the one
+    shared by every judgment and the kind's own system text follows the image (tab_schemas.vlm.PromptLayout).
+    """
     system = render_text(f"{kind}.system.j2", override_dir, **variables)
     user = render_text(f"{kind}.user.j2", override_dir, **variables)
     chunks = user.split(IMAGE_SLOT)
@@ -87,6 +93,9 @@ def build_messages(
             parts.append(chunk.strip("\n"))
         if i < len(images):
             parts.append(images[i])
+    if layout == "shared_prefix" and parts and isinstance(parts[0], ImagePart):
+        shared = render_text("shared.system.j2", override_dir)
+        return Message("system", (shared,)), Message("user", (parts[0], system, *parts[1:]))
     return Message("system", (system,)), Message("user", tuple(parts))
 
 
