@@ -13,7 +13,7 @@ import httpx
 from fastapi import FastAPI
 
 from tab_agent.config import Settings
-from tab_agent.pipeline.api import JobContext, PipelineFailure, ToolCallError
+from tab_agent.pipeline.context import JobContext, PipelineFailure, ToolCallError
 from tab_agent.pipeline.meter import Meter
 from tab_agent.worker.app import build_worker
 from tab_agent.worker.runner import Pipeline

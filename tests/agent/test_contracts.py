@@ -16,8 +16,9 @@ from pydantic import BaseModel
 
 from tab_agent.config import Settings
 from tab_agent.main import create_app
-from tab_agent.pipeline import meter
-from tab_agent.pipeline.api import JobContext
+from tab_agent.pipeline import endpoints
+from tab_agent.pipeline.context import JobContext
+from tab_agent.pipeline.meter import Meter
 from tab_schemas import geometry, vision, vlm
 from tab_schemas.agent import GroundRequest, GroundResult
 from tab_schemas.common import ModelAccounting
@@ -25,20 +26,20 @@ from tests.agent.helpers import a_result, api_client, running_worker, wait_termi
 
 # (service, path, request model, response model): what `tab_agent.pipeline` sends and parses.
 CALLS: list[tuple[str, str, type[BaseModel], type[BaseModel]]] = [
-    ("vision", meter.VISION_SEGMENT, vision.SegmentRequest, vision.SegmentResponse),
-    ("vision", meter.VISION_SEGMENT_POINTS, vision.SegmentPointsRequest, vision.SegmentPointsResponse),
-    ("vision", meter.VISION_DETECT, vision.DetectRequest, vision.DetectResponse),
-    ("vision", meter.VISION_MARKS, vision.MarksRequest, vision.MarksResponse),
-    ("geometry", meter.GEOMETRY_RECONSTRUCT, geometry.ReconstructRequest, geometry.ReconstructResponse),
-    ("geometry", meter.GEOMETRY_CENTROID, geometry.CentroidCompleteRequest, geometry.CentroidCompleteResponse),
-    ("geometry", meter.GEOMETRY_BBOX, geometry.BBoxRequest, geometry.BBoxResponse),
-    ("geometry", meter.GEOMETRY_PROJECT, geometry.ProjectRequest, geometry.ProjectResponse),
-    ("vlm", meter.VLM_PARSE, vlm.ParseQueryRequest, vlm.ParseQueryResponse),
-    ("vlm", meter.VLM_SCENE_FILTER, vlm.SceneFilterRequest, vlm.SceneFilterResponse),
-    ("vlm", meter.VLM_SCORE, vlm.ScoreRequest, vlm.ScoreResponse),
-    ("vlm", meter.VLM_VERIFY_TRACK, vlm.VerifyTrackRequest, vlm.VerifyTrackResponse),
-    ("vlm", meter.VLM_SELECT_MARK, vlm.SelectMarkRequest, vlm.SelectMarkResponse),
-    ("vlm", meter.VLM_CHAT, vlm.ChatRequest, vlm.ChatResponse),
+    ("vision", endpoints.VISION_SEGMENT, vision.SegmentRequest, vision.SegmentResponse),
+    ("vision", endpoints.VISION_SEGMENT_POINTS, vision.SegmentPointsRequest, vision.SegmentPointsResponse),
+    ("vision", endpoints.VISION_DETECT, vision.DetectRequest, vision.DetectResponse),
+    ("vision", endpoints.VISION_MARKS, vision.MarksRequest, vision.MarksResponse),
+    ("geometry", endpoints.GEOMETRY_RECONSTRUCT, geometry.ReconstructRequest, geometry.ReconstructResponse),
+    ("geometry", endpoints.GEOMETRY_CENTROID, geometry.CentroidCompleteRequest, geometry.CentroidCompleteResponse),
+    ("geometry", endpoints.GEOMETRY_BBOX, geometry.BBoxRequest, geometry.BBoxResponse),
+    ("geometry", endpoints.GEOMETRY_PROJECT, geometry.ProjectRequest, geometry.ProjectResponse),
+    ("vlm", endpoints.VLM_PARSE, vlm.ParseQueryRequest, vlm.ParseQueryResponse),
+    ("vlm", endpoints.VLM_SCENE_FILTER, vlm.SceneFilterRequest, vlm.SceneFilterResponse),
+    ("vlm", endpoints.VLM_SCORE, vlm.ScoreRequest, vlm.ScoreResponse),
+    ("vlm", endpoints.VLM_VERIFY_TRACK, vlm.VerifyTrackRequest, vlm.VerifyTrackResponse),
+    ("vlm", endpoints.VLM_SELECT_MARK, vlm.SelectMarkRequest, vlm.SelectMarkResponse),
+    ("vlm", endpoints.VLM_CHAT, vlm.ChatRequest, vlm.ChatResponse),
 ]
 APPS = {"vision": "tab_vision.main", "geometry": "tab_geometry.main", "vlm": "tab_vlm.main"}
 
@@ -111,11 +112,11 @@ def _stubs(outage: bool) -> tuple[FastAPI, list[str]]:
 
 async def stub_path_pipeline(request: GroundRequest, ctx: JobContext) -> GroundResult:
     """The pipeline's call path through the real clients and the Meter: a VLM call, then a geometry call."""
-    acc = meter.Meter(ctx)
+    acc = Meter(ctx)
     await ctx.set_stage("think", 0.2)
-    await acc.call("vlm", meter.VLM_PARSE, vlm.ParseQueryRequest(query=request.query), vlm.ParseQueryResponse)
+    await acc.call("vlm", endpoints.VLM_PARSE, vlm.ParseQueryRequest(query=request.query), vlm.ParseQueryResponse)
     await ctx.set_stage("build", 0.7)
-    await acc.call("geometry", meter.GEOMETRY_BBOX, geometry.BBoxRequest(cloud="jobs/x/cloud.ply"),
+    await acc.call("geometry", endpoints.GEOMETRY_BBOX, geometry.BBoxRequest(cloud="jobs/x/cloud.ply"),
                    geometry.BBoxResponse)
     await acc.report()
     return a_result()

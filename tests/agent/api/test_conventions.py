@@ -12,7 +12,7 @@ import numpy as np
 from plyfile import PlyData
 
 from tab_agent.config import Settings
-from tab_agent.pipeline.api import JobContext
+from tab_agent.pipeline.context import JobContext
 from tab_agent.preview import UNSEEN, colour_points, scene_cloud
 from tab_scenes.io import read_color
 from tab_schemas.agent import GroundRequest, GroundResult, JobPublic

@@ -18,7 +18,7 @@ import httpx
 from fastapi import FastAPI
 from pydantic import BaseModel
 
-from tab_agent.pipeline.api import CallHook, CallRecord, JobCancelled, ToolCallError
+from tab_agent.pipeline.context import CallHook, CallRecord, JobCancelled, ToolCallError
 from tab_scenes.readers import read_scene
 from tab_scenes.store import save_scene
 from tab_schemas.agent import JobAccounting

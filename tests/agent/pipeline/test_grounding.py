@@ -12,11 +12,13 @@ import numpy as np
 import pytest
 
 from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
-from tab_agent.pipeline.helpers import box_iou
-from tab_agent.pipeline.runner import new_run
+from tab_agent.pipeline.boxes import box_iou
+from tab_agent.pipeline.grounding import new_run
+from tab_agent.pipeline.planners.skill import SKILL
 from tab_agent.pipeline.schedule import MAX_VIEW_TRIES, STE_WINDOW
 from tab_agent.pipeline.state import Track
-from tab_agent.pipeline.tools_build import MGE_MAX_POINT_PROMPTS, _off_target
+from tab_agent.pipeline.tools.geometric_expansion import MGE_MAX_POINT_PROMPTS
+from tab_agent.pipeline.tools.temporal_expansion import _off_target
 from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
@@ -113,8 +115,7 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
     qs = make_scene(scenes.root, "synthN", seed=11, frames=60, noisy=True)[:10]
     vision, simvlm = _noisy_settings()
     means: dict[str, float] = {}
-    base = ["query_parse", "read_image_files", "object_filter", "vlm_filter", "vlm_score", "argmax_image_and_seg_id",
-            "segment_target_in_reference", "segment_all_target_object", "reconstruct_point_cloud", "calculate_bbox"]
+    base = {step.tool for step in SKILL if step.switch is None}
     async with service_stack(scenes.root, vision=vision, simvlm=simvlm) as clients:
         for row, (opts, expect) in ABLATIONS.items():
             ious = []
@@ -126,7 +127,7 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
                     continue
                 for stage, present in expect.items():
                     assert (stage in r.stages_run) is present
-                assert set(r.stages_run) - set(expect) == set(base)
+                assert set(r.stages_run) - set(expect) == base
                 if row == "a":
                     assert r.ste_frames == [r.reference_frame] and r.mge_frames == []
                 ious.append(_iou(scenes, "synthN", q, r))

@@ -8,7 +8,8 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from tab_agent.pipeline.meter import VISION_MARKS, VLM_SCORE, Meter
+from tab_agent.pipeline.endpoints import VISION_MARKS, VLM_SCORE
+from tab_agent.pipeline.meter import Meter
 from tab_schemas.common import ModelAccounting
 from tests.agent.pipeline.stack import FakeContext
 

@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
-from tab_agent.pipeline import PipelineFailure, run_grounding, tools_think
-from tab_agent.pipeline.meter import (
+from tab_agent.pipeline import PipelineFailure, run_grounding
+from tab_agent.pipeline.endpoints import (
     GEOMETRY_CENTROID,
     GEOMETRY_RECONSTRUCT,
     VISION_SEGMENT,
@@ -25,6 +25,7 @@ from tab_agent.pipeline.meter import (
     VLM_VERIFY_TRACK,
 )
 from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, Schedule
+from tab_agent.pipeline.tools import reference_view
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
 from tests.agent.pipeline.stack import Clients, FakeContext, make_scene, service_stack
@@ -169,7 +170,7 @@ async def test_view_tries(scene: tuple[Path, ReferringQuery], monkeypatch: pytes
     async def no_id(run: Any, frame: int, found: Any) -> tuple[str, None]:
         return "", None
 
-    monkeypatch.setattr(tools_think, "mark_target", no_id)
+    monkeypatch.setattr(reference_view, "mark_target", no_id)
     root, q = scene
     ours = await _run(root, q.description, "ours", "views_ours", {})
     authors = await _run(root, q.description, "authors", "views_authors", {})

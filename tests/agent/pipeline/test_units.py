@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import random
 
 import pytest
 
-from tab_agent.pipeline.react_parse import ReplyError, Terminal, ToolCall, parse_reply
+from tab_agent.pipeline.planners.react import skill_text
+from tab_agent.pipeline.planners.react_reply import ReplyError, Terminal, ToolCall, parse_reply
+from tab_agent.pipeline.planners.skill import SKILL, switches
 from tab_agent.pipeline.registry import ToolUsageError
-from tab_agent.pipeline.ste import START_WINDOW, expand_direction
-from tab_agent.pipeline.toolset import default_registry
+from tab_agent.pipeline.tools import default_registry
+from tab_agent.pipeline.tools.temporal_expansion import START_WINDOW, expand_direction
+from tab_schemas.agent import GroundOptions
 from tab_sim.vlm.react_policy import PolicySettings, next_reply
 
 
@@ -104,3 +108,38 @@ def test_policy_retries_lower_threshold_then_aborts() -> None:
     msgs += [{"role": "assistant", "content": 'Thought: t\nAction: object_filter({"threshold": 0.4})'},
              {"role": "user", "content": "Observation: " + json.dumps({"ok": True, "count": 0, "threshold": 0.4})}]
     assert "Abort[no_target_frames" in next_reply(msgs, None, PolicySettings())
+
+
+def test_the_skill_is_one_definition_that_the_registry_prompt_and_simulated_planner_follow() -> None:
+    tools = list(dict.fromkeys(step.tool for step in SKILL))
+    assert default_registry().names == tools
+    text = skill_text()
+    lines = [f"{step.number}. **{step.title}** ({step.call_text})" for step in SKILL]
+    positions = [text.index(line) for line in lines]
+    assert positions == sorted(positions)
+
+
+@pytest.mark.parametrize(("ste", "mge", "secondary_view"), list(itertools.product([True, False], repeat=3)))
+def test_the_simulated_react_planner_takes_the_skill_steps_in_order(ste: bool, mge: bool, secondary_view: bool) -> None:
+    # The simulated VLM stands for an LLM that reads the skill: its tool calls must be SKILL's, step for step.
+    options = GroundOptions(ste=ste, mge=mge, secondary_view=secondary_view)
+    on = switches(options)
+    expected = [step.tool for step in SKILL if step.switch is None or on[step.switch]]
+    settings = json.dumps({**on, "threshold_ladder": [0.5]})
+    msgs = [{"role": "system", "content": "sys"}, {"role": "user", "content": f"The query is: x\nSettings: {settings}"}]
+    taken: list[str] = []
+    clouds = iter(["prelim", "final"])
+    for _ in range(len(expected) + 1):
+        reply = next_reply(msgs, None, PolicySettings())
+        action = parse_reply(reply)
+        if isinstance(action, Terminal):
+            assert action.kind == "Finish"
+            break
+        assert isinstance(action, ToolCall)
+        taken.append(action.name)
+        obs = {"ok": True, "count": 1, "threshold": 0.5, "box": [0, 0, 0, 1, 1, 1]}
+        if action.name == "reconstruct_point_cloud":
+            obs["cloud"] = next(clouds)
+        msgs += [{"role": "assistant", "content": reply},
+                 {"role": "user", "content": "Observation: " + json.dumps(obs)}]
+    assert taken == expected

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ValidationError
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception, wait_exponential_jitter
 
 from tab_agent.clients.replicas import Replica, ReplicaSet
-from tab_agent.pipeline.api import CallHook, CallRecord, ToolCallError
+from tab_agent.pipeline.context import CallHook, CallRecord, ToolCallError
 from tab_common.logging import JOB_ID_HEADER
 
 T = TypeVar("T", bound=BaseModel)

@@ -59,7 +59,7 @@ class ToolClientPool:
 
 
 class BoundServiceClient:
-    """`ToolServiceClient` (pipeline/api.py) of one service for one job."""
+    """`ToolServiceClient` (pipeline/context.py) of one service for one job."""
 
     def __init__(self, client: ServiceClient, job_id: str, on_call: CallHook | None) -> None:
         self.name = client.name
@@ -75,7 +75,7 @@ class BoundServiceClient:
 
 
 class BoundToolClients:
-    """`ToolClients` (pipeline/api.py): every call carries X-Job-Id; the caller's hook learns its attempts."""
+    """`ToolClients` (pipeline/context.py): every call carries X-Job-Id; the caller's hook learns its attempts."""
 
     def __init__(self, pool: ToolClientPool, job_id: str, on_call: CallHook | None) -> None:
         self.vision = BoundServiceClient(pool.services["vision"], job_id, on_call)

@@ -17,28 +17,22 @@ from typing import Literal, TypeVar
 
 from pydantic import BaseModel
 
-from tab_agent.pipeline.api import CallRecord, JobContext
+from tab_agent.pipeline.context import CallRecord, JobContext, ModelAnswer, ToolClients, ToolServiceClient
+from tab_agent.pipeline.endpoints import (
+    VISION_DETECT,
+    VISION_SEGMENT,
+    VISION_SEGMENT_POINTS,
+    VLM_CHAT,
+    VLM_PARSE,
+    VLM_SCENE_FILTER,
+    VLM_SCORE,
+    VLM_SELECT_MARK,
+    VLM_VERIFY_TRACK,
+)
 from tab_schemas.agent import JobAccounting
-from tab_schemas.common import ModelAccounting
 
 T = TypeVar("T", bound=BaseModel)
 Service = Literal["vision", "geometry", "vlm"]
-
-#: Endpoints of the tool services, one place so a renamed route is a one-line change.
-VISION_SEGMENT = "/v1/segment"
-VISION_SEGMENT_POINTS = "/v1/segment-points"
-VISION_DETECT = "/v1/detect"
-VISION_MARKS = "/v1/marks"
-GEOMETRY_RECONSTRUCT = "/v1/reconstruct"
-GEOMETRY_CENTROID = "/v1/centroid-complete"
-GEOMETRY_BBOX = "/v1/bbox"
-GEOMETRY_PROJECT = "/v1/project"
-VLM_PARSE = "/v1/parse-query"
-VLM_SCENE_FILTER = "/v1/scene-filter"
-VLM_SCORE = "/v1/score"
-VLM_VERIFY_TRACK = "/v1/verify-track"
-VLM_SELECT_MARK = "/v1/select-mark"
-VLM_CHAT = "/v1/chat"
 
 #: Calls that run a model (count towards critical-path rounds); marks rendering and geometry do not.
 _MODEL_PATHS = frozenset(
@@ -66,6 +60,10 @@ def endpoint_kind(service: Service, path: str) -> str:
     return f"{service}.{path.rsplit('/', 1)[-1]}"
 
 
+def _client(clients: ToolClients, service: Service) -> ToolServiceClient:
+    return {"vision": clients.vision, "geometry": clients.geometry, "vlm": clients.vlm}[service]
+
+
 class Meter:
     """Sums what a job's calls cost; one instance per job."""
 
@@ -78,7 +76,7 @@ class Meter:
     async def call(self, service: Service, path: str, body: BaseModel, response: type[T]) -> T:
         """Check cancellation, call `service` and account for the answer (and for HTTP retries, failed or not)."""
         await self.ctx.check_cancelled()
-        client = getattr(self.ctx.clients, service)
+        client = _client(self.ctx.clients, service)
         start = time.perf_counter()
         out = await client.call(path, body, response, on_call=self._on_http)
         self._account(service, path, out, time.perf_counter() - start)
@@ -92,8 +90,7 @@ class Meter:
     def _account(self, service: Service, path: str, out: BaseModel, wall_s: float) -> None:
         acc = self.accounting
         kind = endpoint_kind(service, path)
-        used = getattr(out, "accounting", None)
-        usage = used if isinstance(used, ModelAccounting) else None
+        usage = out.accounting if isinstance(out, ModelAnswer) else None
         acc.requests_by_kind[kind] = acc.requests_by_kind.get(kind, 0) + 1
         calls = usage.model_calls if usage is not None and path in _MODEL_PATHS else 1
         acc.by_kind[kind] = acc.by_kind.get(kind, 0) + calls
@@ -154,22 +151,4 @@ class Meter:
         await self.ctx.report(self.accounting.model_copy(deep=True), dict(self.timings))
 
 
-__all__ = [
-    "GEOMETRY_BBOX",
-    "GEOMETRY_CENTROID",
-    "GEOMETRY_PROJECT",
-    "GEOMETRY_RECONSTRUCT",
-    "REPORT_INTERVAL_S",
-    "VISION_DETECT",
-    "VISION_MARKS",
-    "VISION_SEGMENT",
-    "VISION_SEGMENT_POINTS",
-    "VLM_CHAT",
-    "VLM_PARSE",
-    "VLM_SCENE_FILTER",
-    "VLM_SCORE",
-    "VLM_SELECT_MARK",
-    "VLM_VERIFY_TRACK",
-    "Meter",
-    "endpoint_kind",
-]
+__all__ = ["REPORT_INTERVAL_S", "Meter", "endpoint_kind"]

@@ -1,4 +1,4 @@
-"""Typed tools: name, the paragraph the LLM planner reads, input/output JSON schemas from pydantic models, handler.
+"""The tool type: name, the paragraph the LLM planner reads, input/output JSON schemas from pydantic models, handler.
 
 Arguments are validated against the input model before a call, so a planner's bad arguments become an error
 observation instead of an exception deep inside a handler (smolagents' `validate_tool_arguments`).
@@ -12,6 +12,8 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Generic, TypeVar
 
 from pydantic import BaseModel, ValidationError
+
+from tab_schemas.common import StrictModel
 
 if TYPE_CHECKING:
     from tab_agent.pipeline.run import Run
@@ -35,6 +37,10 @@ class ToolUsageError(Exception):
 
     def as_dict(self) -> dict[str, Any]:
         return {"code": self.code, "message": self.message, **({"details": self.details} if self.details else {})}
+
+
+class NoArgs(StrictModel):
+    """This tool takes no arguments: it reads the job's state."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +73,7 @@ class Tool(Generic[In, Out]):
 
 
 class ToolRegistry:
-    """The tools both planners drive, in the skill's order."""
+    """The tools both planners drive, in the skill's order (the list is `tab_agent.pipeline.tools`)."""
 
     def __init__(self) -> None:
         self._tools: dict[str, Tool[Any, Any]] = {}
@@ -97,4 +103,4 @@ class ToolRegistry:
         return [t.describe() for t in self._tools.values()]
 
 
-__all__ = ["Tool", "ToolRegistry", "ToolUsageError"]
+__all__ = ["NoArgs", "Tool", "ToolRegistry", "ToolUsageError"]

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from tab_agent.pipeline.api import JobContext, PipelineFailure
+from tab_agent.pipeline.context import JobContext, PipelineFailure
 from tab_agent.pipeline.meter import Meter
 from tab_agent.pipeline.registry import ToolRegistry, ToolUsageError
 from tab_agent.pipeline.state import PipelineState

@@ -9,7 +9,7 @@ from tab_schemas.agent import GroundOptions, GroundRequest
 from tab_schemas.geometry import BBoxResponse, MaskedFrame, ReconstructResponse
 from tab_schemas.scene import FrameRecord, SceneModel
 from tab_schemas.vision import FrameInstances
-from tab_schemas.vlm import ParsedQuery
+from tab_schemas.vlm import FrameImage, ParsedQuery
 
 
 @dataclass(frozen=True)
@@ -68,6 +68,10 @@ class PipelineState:
 
     def color(self, frame: int) -> str:
         return self._records[frame].color
+
+    def frame_image(self, frame: int) -> FrameImage:
+        """The frame's colour image as the VLM endpoints take it (no box drawn)."""
+        return FrameImage(frame=frame, image=self.color(frame))
 
     @property
     def collected(self) -> list[Track]:

@@ -1,4 +1,4 @@
-"""`JobContext` (pipeline/api.py) of one running job: events, stage, cancellation, the live accounting."""
+"""`JobContext` (pipeline/context.py) of one running job: events, stage, cancellation, the live accounting."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 from tab_agent.clients.tools import BoundToolClients, ToolClientPool
 from tab_agent.jobs.store import JobStore
-from tab_agent.pipeline.api import JobCancelled
+from tab_agent.pipeline.context import JobCancelled
 from tab_schemas.agent import JobAccounting
 
 

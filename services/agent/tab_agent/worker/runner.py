@@ -29,7 +29,7 @@ from tab_agent.jobs.states import IllegalTransition
 from tab_agent.jobs.store import JobNotFound, JobStore
 from tab_agent.jobs.translog import log_transition
 from tab_agent.metrics import observe_job
-from tab_agent.pipeline.api import JobCancelled, JobContext, PipelineFailure, ToolCallError
+from tab_agent.pipeline.context import JobCancelled, JobContext, PipelineFailure, ToolCallError
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes
 from tab_common.logging import job_id_var

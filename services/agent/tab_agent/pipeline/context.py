@@ -1,7 +1,9 @@
-"""The seam between the job worker and the Think-Act-Build pipeline.
+"""What the pipeline needs from the job that runs it: the `JobContext` protocol, the tool clients' protocol, and
+the errors that cross the seam.
 
 The worker builds a `JobContext` for each job (event publishing, cancellation, HTTP clients of the tool
-services) and awaits `tab_agent.pipeline.run_grounding(request, ctx)`; the pipeline never touches Redis.
+services; `tab_agent.worker.context.WorkerJobContext`) and awaits `tab_agent.pipeline.run_grounding(request,
+ctx)`; the pipeline never touches Redis.
 """
 
 from __future__ import annotations
@@ -9,9 +11,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, runtime_checkable
 
 from pydantic import BaseModel
+
+from tab_schemas.common import ModelAccounting
 
 if TYPE_CHECKING:
     from tab_schemas.agent import JobAccounting
@@ -33,6 +37,14 @@ class CallRecord:
 
 
 CallHook = Callable[[CallRecord], None]
+
+
+@runtime_checkable
+class ModelAnswer(Protocol):
+    """A tool service's answer that ran a model: every vision and vlm response model declares what its model
+    calls cost, and the `Meter` adds it to the job's accounting (geometry and marks answers carry none)."""
+
+    accounting: ModelAccounting
 
 
 class ToolServiceClient(Protocol):
@@ -117,6 +129,7 @@ __all__ = [
     "CallRecord",
     "JobCancelled",
     "JobContext",
+    "ModelAnswer",
     "PipelineFailure",
     "ToolCallError",
     "ToolClients",

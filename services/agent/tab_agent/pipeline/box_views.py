@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 from PIL import Image, ImageDraw
 
-from tab_agent.pipeline.meter import GEOMETRY_PROJECT
+from tab_agent.pipeline.endpoints import GEOMETRY_PROJECT
 from tab_agent.pipeline.run import Run
 from tab_common.artifacts import atomic_write_bytes
 from tab_schemas.geometry import ProjectRequest, ProjectResponse

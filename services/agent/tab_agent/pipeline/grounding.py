@@ -1,4 +1,5 @@
-"""`run_grounding`: one job from request to `GroundResult`, with its trace, result and picture under jobs/<id>/."""
+"""The pipeline's entry, `run_grounding`: one job from request to `GroundResult`, with its trace, result and
+picture under jobs/<id>/."""
 
 from __future__ import annotations
 
@@ -7,14 +8,14 @@ import logging
 import time
 from pathlib import Path
 
-from tab_agent.pipeline.api import JobContext, PipelineFailure, ToolCallError
+from tab_agent.pipeline.box_views import draw_box_views, pick_frames
+from tab_agent.pipeline.context import JobContext, PipelineFailure, ToolCallError
 from tab_agent.pipeline.meter import Meter
-from tab_agent.pipeline.react import run_react
-from tab_agent.pipeline.render import draw_box_views, pick_frames
+from tab_agent.pipeline.planners.react import run_react
+from tab_agent.pipeline.planners.skill import run_skill
 from tab_agent.pipeline.run import Run
-from tab_agent.pipeline.skill import run_skill
 from tab_agent.pipeline.state import PipelineState
-from tab_agent.pipeline.toolset import default_registry
+from tab_agent.pipeline.tools import default_registry
 from tab_agent.pipeline.trace import Trace
 from tab_common.artifacts import atomic_write_bytes
 from tab_scenes.proposals import snapped_box

@@ -1,60 +1,45 @@
-"""Tools of the Think-Act half: parse, index, coarse and fine filtering, scoring, reference view and target."""
+"""Frame selection (the skill's steps 2-5): index the scene's frames, the coarse filter (the segmenter or detector
+finds the target class), the fine filter (the VLM checks the scene feature) and scoring and ranking.
+
+`segments` is the job's cached text segmentation: the coarse filter fills the cache and every later tool that needs
+the target class's instances in a frame (reference view, temporal and geometric expansion) reads it.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 from pydantic import Field
 
-from tab_agent.pipeline.api import PipelineFailure
-from tab_agent.pipeline.helpers import parsed, raw_image, render_target, segments, track_of
-from tab_agent.pipeline.meter import (
-    VISION_DETECT,
-    VISION_MARKS,
-    VLM_PARSE,
-    VLM_SCENE_FILTER,
-    VLM_SCORE,
-    VLM_SELECT_MARK,
-)
-from tab_agent.pipeline.registry import ToolUsageError
+from tab_agent.pipeline.context import PipelineFailure
+from tab_agent.pipeline.endpoints import VISION_DETECT, VISION_SEGMENT, VLM_SCENE_FILTER, VLM_SCORE
+from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.tools.parse import parsed_query
 from tab_schemas.common import StrictModel
-from tab_schemas.vision import (
-    DetectRequest,
-    DetectResponse,
-    FrameInstances,
-    Mark,
-    MarksRequest,
-    MarksResponse,
-)
-from tab_schemas.vlm import (
-    FrameImage,
-    MarkBox,
-    ParsedQuery,
-    ParseQueryRequest,
-    ParseQueryResponse,
-    SceneFilterRequest,
-    SceneFilterResponse,
-    ScoreRequest,
-    ScoreResponse,
-    SelectMarkRequest,
-    SelectMarkResponse,
-)
+from tab_schemas.vision import DetectRequest, DetectResponse, FrameInstances, SegmentRequest, SegmentResponse
+from tab_schemas.vlm import SceneFilterRequest, SceneFilterResponse, ScoreRequest, ScoreResponse
 
 
-class NoArgs(StrictModel):
-    """This tool takes no arguments: it reads the job's state."""
+async def segments(run: Run, frames: Sequence[int], threshold: float, *, presence_only: bool = False
+                   ) -> dict[int, FrameInstances]:
+    """Text-prompted instances of the target class per frame (with masks unless `presence_only`).
 
-
-class ParseOut(StrictModel):
-    parsed: ParsedQuery
-
-
-async def query_parse(run: Run, _: NoArgs) -> ParseOut:
-    out = await run.meter.call("vlm", VLM_PARSE, ParseQueryRequest(query=run.state.request.query), ParseQueryResponse)
-    if out.status != "ok" or out.parsed is None:
-        raise PipelineFailure("query_unparseable", "the VLM's query parse could not be read", {"raw": out.raw})
-    run.state.parsed = out.parsed
-    return ParseOut(parsed=out.parsed)
+    Our schedule segments each frame once per job, all missing frames in one request; the authors' recomputes
+    every time, one frame per request (`Schedule.cache`, `Schedule.frames_per_request`).
+    """
+    schedule = run.state.schedule
+    prompt = parsed_query(run).target_class
+    key = (prompt, threshold, presence_only)
+    cache = run.state.segments.setdefault(key, {}) if schedule.cache else {}
+    missing = [f for f in dict.fromkeys(frames) if f not in cache]
+    for chunk in schedule.chunks(missing) if missing else []:
+        body = SegmentRequest(scene_id=run.state.scene.scene_id, frames=chunk, prompt=prompt, threshold=threshold,
+                              presence_only=presence_only, use_cache=schedule.cache)
+        out = await run.meter.call("vision", VISION_SEGMENT, body, SegmentResponse)
+        cache.update({r.frame: r for r in out.results})
+    return {f: cache[f] for f in frames}
 
 
 class FramesOut(StrictModel):
@@ -116,7 +101,7 @@ def _view_score(found: FrameInstances) -> float:
 
 
 async def _detect(run: Run, frames: list[int], threshold: float) -> dict[int, FrameInstances]:
-    body = DetectRequest(scene_id=run.state.scene.scene_id, frames=frames, prompt=parsed(run).target_class,
+    body = DetectRequest(scene_id=run.state.scene.scene_id, frames=frames, prompt=parsed_query(run).target_class,
                          threshold=threshold)
     out = await run.meter.call("vision", VISION_DETECT, body, DetectResponse)
     return {r.frame: r for r in out.results}
@@ -139,11 +124,11 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
     runs its frames concurrently). The authors judge every coarse frame, one request each (notes 1.3, tool 4)."""
     state = run.state
     cap = state.schedule.fine_filter_cap(state.options)
-    picked = spread_pick(_frame_set(run, args.frames), state.coarse_scores, cap)
+    picked = spread_pick(frame_set(run, args.frames), state.coarse_scores, cap)
     results = []
     for chunk in state.schedule.chunks(picked):
-        body = SceneFilterRequest(query=state.request.query, parsed=parsed(run),
-                                  frames=[raw_image(run, f) for f in chunk])
+        body = SceneFilterRequest(query=state.request.query, parsed=parsed_query(run),
+                                  frames=[state.frame_image(f) for f in chunk])
         results += (await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)).results
     kept = [r.frame for r in results if r.status == "ok" and r.answer]
     if not kept:
@@ -172,10 +157,11 @@ async def vlm_score(run: Run, args: VlmScoreArgs) -> ScoreOut:
     """Every fine-filtered frame scored: in one request (ours), or one request per frame (the authors; notes
     1.3, tool 5: V calls)."""
     state = run.state
-    source = _frame_set(run, args.frames)
+    source = frame_set(run, args.frames)
     results = []
     for chunk in state.schedule.chunks(source):
-        body = ScoreRequest(query=state.request.query, parsed=parsed(run), frames=[raw_image(run, f) for f in chunk])
+        body = ScoreRequest(query=state.request.query, parsed=parsed_query(run),
+                            frames=[state.frame_image(f) for f in chunk])
         results += (await run.meter.call("vlm", VLM_SCORE, body, ScoreResponse)).results
     state.scores = {r.frame: (r.score or 0.0) if r.status == "ok" else 0.0 for r in results}
     ranked = sorted(source, key=lambda f: (-state.scores.get(f, 0.0), -state.coarse_scores.get(f, 0.0), f))
@@ -184,82 +170,7 @@ async def vlm_score(run: Run, args: VlmScoreArgs) -> ScoreOut:
                     top=[RankedFrame(frame=f, score=state.scores.get(f, 0.0)) for f in ranked[:5]])
 
 
-class ArgmaxArgs(StrictModel):
-    frames: str = Field(default="ranked", description="Ranked frame-set handle (vlm_score's output).")
-
-
-class ArgmaxOut(StrictModel):
-    reference_frame: int
-    mark_id: int
-    candidates: int
-    marks_view: str
-    tried: list[int]
-
-
-async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
-    state = run.state
-    ranked = _frame_set(run, args.frames)
-    tried: list[int] = []
-    for frame in ranked[: state.schedule.view_tries]:
-        tried.append(frame)
-        found = (await segments(run, [frame], state.threshold))[frame]
-        if not found.instances:
-            run.fallback(f"no_instance_in_view:{frame}")
-            continue
-        view, mark_id = await mark_target(run, frame, found)
-        if mark_id is None:
-            run.fallback(f"no_id_in_view:{frame}")
-            continue
-        inst = next(i for i in found.instances if i.id == mark_id)
-        state.reference = track_of(frame, inst)
-        state.reference_score = state.scores.get(frame)
-        state.marks_view = view
-        return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances),
-                         marks_view=view, tried=tried)
-    raise PipelineFailure("no_reference_view", "no ranked view holds an instance the VLM accepts", {"tried": tried})
-
-
-async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str, int | None]:
-    """Draw numbered marks on the frame's instances and ask the VLM which is the target: (marks view, id)."""
-    marks = [Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances]
-    view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
-        scene_id=run.state.scene.scene_id, frame=frame, marks=marks, style="marks",
-        out=f"{run.job_dir_ref}/views/marks_{frame:05d}.png"), MarksResponse)
-    return view.image, await select_mark(run, frame, view.image, found)
-
-
-async def select_mark(run: Run, frame: int, image: str, found: FrameInstances) -> int | None:
-    """The VLM's mark id; a single candidate is its id without a call (the prompt's single-candidate override)
-    where the schedule allows it (`Schedule.single_candidate_shortcut`)."""
-    ids = {i.id for i in found.instances}
-    if len(found.instances) == 1 and run.state.schedule.single_candidate_shortcut:
-        return found.instances[0].id
-    body = SelectMarkRequest(query=run.state.request.query, parsed=parsed(run),
-                             image=FrameImage(frame=frame, image=image),
-                             marks=[MarkBox(id=i.id, box_xyxy=i.box_xyxy) for i in found.instances])
-    out = await run.meter.call("vlm", VLM_SELECT_MARK, body, SelectMarkResponse)
-    if out.status != "ok" or out.mark_id is None or out.mark_id not in ids:
-        return None
-    return out.mark_id
-
-
-class TargetOut(StrictModel):
-    reference_view: str
-    frame: int
-    box_xyxy: list[float]
-
-
-async def segment_target_in_reference(run: Run, _: NoArgs) -> TargetOut:
-    state = run.state
-    if state.reference is None:
-        raise ToolUsageError("missing_prerequisite", "call argmax_image_and_seg_id first")
-    state.reference = await render_target(run, state.reference, out=f"{run.job_dir_ref}/reference_view.png")
-    state.reference_view = state.reference.image
-    return TargetOut(reference_view=state.reference.image or "", frame=state.reference.frame,
-                     box_xyxy=state.reference.box_xyxy)
-
-
-def _frame_set(run: Run, handle: str) -> list[int]:
+def frame_set(run: Run, handle: str) -> list[int]:
     sets = run.state.frame_sets
     if handle not in sets:
         raise ToolUsageError("unknown_handle", f"no frame set {handle!r}; known: {', '.join(sets) or 'none'}")
@@ -269,12 +180,17 @@ def _frame_set(run: Run, handle: str) -> list[int]:
 
 
 __all__ = [
-    "argmax_image_and_seg_id",
-    "mark_target",
+    "FramesOut",
+    "ObjectFilterArgs",
+    "ObjectFilterOut",
+    "RankedFrame",
+    "ScoreOut",
+    "VlmFilterArgs",
+    "VlmScoreArgs",
+    "frame_set",
     "object_filter",
-    "query_parse",
     "read_image_files",
-    "segment_target_in_reference",
+    "segments",
     "spread_pick",
     "vlm_filter",
     "vlm_score",

@@ -14,9 +14,10 @@ from importlib import resources
 
 import jinja2
 
-from tab_agent.pipeline.api import PipelineFailure
-from tab_agent.pipeline.meter import VLM_CHAT
-from tab_agent.pipeline.react_parse import ReplyError, Terminal, parse_reply
+from tab_agent.pipeline.context import PipelineFailure
+from tab_agent.pipeline.endpoints import VLM_CHAT
+from tab_agent.pipeline.planners.react_reply import ReplyError, Terminal, parse_reply
+from tab_agent.pipeline.planners.skill import SKILL, switches
 from tab_agent.pipeline.registry import ToolRegistry
 from tab_agent.pipeline.run import Run
 from tab_agent.pipeline.state import PipelineState
@@ -28,25 +29,30 @@ FAILURE_CODES = frozenset({"no_target_frames", "no_reference_view", "empty_recon
 _CODE = re.compile(r"[a-z_]+")
 
 
+_ENV = jinja2.Environment(undefined=jinja2.StrictUndefined, autoescape=False, keep_trailing_newline=True,
+                          trim_blocks=True, lstrip_blocks=True)
+
+
+def _template(name: str) -> jinja2.Template:
+    return _ENV.from_string(resources.files("tab_agent.pipeline.planners").joinpath("prompts", name).read_text())
+
+
 @lru_cache(maxsize=1)
 def skill_text() -> str:
-    return resources.files("tab_agent.pipeline").joinpath("prompts/skill.md").read_text()
+    """The authors' skill (SKILL.md) with its steps rendered from `SKILL`."""
+    return _template("skill.md.j2").render(steps=SKILL)
 
 
 def system_prompt(registry: ToolRegistry) -> str:
     """The paper's agent system prompt, with the skill and the tools rendered as JSON."""
-    env = jinja2.Environment(undefined=jinja2.StrictUndefined, autoescape=False, keep_trailing_newline=True)
-    template = resources.files("tab_agent.pipeline").joinpath("prompts/react_system.md.j2").read_text()
-    return env.from_string(template).render(
+    return _template("react_system.md.j2").render(
         skill=skill_text(), tools_json=json.dumps(registry.describe(), indent=1), tool_names=", ".join(registry.names)
     )
 
 
 def user_prompt(state: PipelineState) -> str:
     """The task, plus the switches the skill's conditional steps depend on, as JSON."""
-    opts = state.options
-    settings = {"ste": opts.ste, "mge": opts.mge, "secondary_view": opts.secondary_view,
-                "threshold_ladder": state.ladder()}
+    settings = {**switches(state.options), "threshold_ladder": state.ladder()}
     return (f"The scene_id is {state.scene.scene_id}. The query is: {state.request.query}\n"
             f"Settings: {json.dumps(settings)}")
 

@@ -1,0 +1,132 @@
+"""The Reference View (the skill's steps 6-7): the best ranked view and the target's mark id in it, then that view
+with only the target boxed, which seeds the temporal expansion.
+
+Mark selection (`mark_target`: numbered marks drawn, the VLM picks one) and target rendering (`render_target`: the
+'target'-style image of the VLM's reference clip) are also how temporal expansion and re-identification name the
+target in other frames.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections.abc import Sequence
+
+from pydantic import Field
+
+from tab_agent.pipeline.context import PipelineFailure
+from tab_agent.pipeline.endpoints import VISION_MARKS, VLM_SELECT_MARK
+from tab_agent.pipeline.registry import NoArgs, ToolUsageError
+from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import Track
+from tab_agent.pipeline.tools.filter import frame_set, segments
+from tab_agent.pipeline.tools.parse import parsed_query
+from tab_schemas.common import StrictModel
+from tab_schemas.vision import FrameInstances, Instance, Mark, MarksRequest, MarksResponse
+from tab_schemas.vlm import FrameImage, MarkBox, SelectMarkRequest, SelectMarkResponse
+
+
+class ArgmaxArgs(StrictModel):
+    frames: str = Field(default="ranked", description="Ranked frame-set handle (vlm_score's output).")
+
+
+class ArgmaxOut(StrictModel):
+    reference_frame: int
+    mark_id: int
+    candidates: int
+    marks_view: str
+    tried: list[int]
+
+
+async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
+    state = run.state
+    ranked = frame_set(run, args.frames)
+    tried: list[int] = []
+    for frame in ranked[: state.schedule.view_tries]:
+        tried.append(frame)
+        found = (await segments(run, [frame], state.threshold))[frame]
+        if not found.instances:
+            run.fallback(f"no_instance_in_view:{frame}")
+            continue
+        view, mark_id = await mark_target(run, frame, found)
+        if mark_id is None:
+            run.fallback(f"no_id_in_view:{frame}")
+            continue
+        inst = next(i for i in found.instances if i.id == mark_id)
+        state.reference = track_of(frame, inst)
+        state.reference_score = state.scores.get(frame)
+        state.marks_view = view
+        return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances),
+                         marks_view=view, tried=tried)
+    raise PipelineFailure("no_reference_view", "no ranked view holds an instance the VLM accepts", {"tried": tried})
+
+
+async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str, int | None]:
+    """Draw numbered marks on the frame's instances and ask the VLM which is the target: (marks view, id)."""
+    marks = [Mark(id=i.id, box_xyxy=i.box_xyxy, mask=i.mask) for i in found.instances]
+    view = await run.meter.call("vision", VISION_MARKS, MarksRequest(
+        scene_id=run.state.scene.scene_id, frame=frame, marks=marks, style="marks",
+        out=f"{run.job_dir_ref}/views/marks_{frame:05d}.png"), MarksResponse)
+    return view.image, await select_mark(run, frame, view.image, found)
+
+
+async def select_mark(run: Run, frame: int, image: str, found: FrameInstances) -> int | None:
+    """The VLM's mark id; a single candidate is its id without a call (the prompt's single-candidate override)
+    where the schedule allows it (`Schedule.single_candidate_shortcut`)."""
+    ids = {i.id for i in found.instances}
+    if len(found.instances) == 1 and run.state.schedule.single_candidate_shortcut:
+        return found.instances[0].id
+    body = SelectMarkRequest(query=run.state.request.query, parsed=parsed_query(run),
+                             image=FrameImage(frame=frame, image=image),
+                             marks=[MarkBox(id=i.id, box_xyxy=i.box_xyxy) for i in found.instances])
+    out = await run.meter.call("vlm", VLM_SELECT_MARK, body, SelectMarkResponse)
+    if out.status != "ok" or out.mark_id is None or out.mark_id not in ids:
+        return None
+    return out.mark_id
+
+
+class TargetOut(StrictModel):
+    reference_view: str
+    frame: int
+    box_xyxy: list[float]
+
+
+async def segment_target_in_reference(run: Run, _: NoArgs) -> TargetOut:
+    state = run.state
+    if state.reference is None:
+        raise ToolUsageError("missing_prerequisite", "call argmax_image_and_seg_id first")
+    state.reference = await render_target(run, state.reference, out=f"{run.job_dir_ref}/reference_view.png")
+    state.reference_view = state.reference.image
+    return TargetOut(reference_view=state.reference.image or "", frame=state.reference.frame,
+                     box_xyxy=state.reference.box_xyxy)
+
+
+def track_of(frame: int, inst: Instance) -> Track:
+    return Track(frame=frame, box_xyxy=list(inst.box_xyxy), mask=inst.mask, instance_id=inst.id)
+
+
+async def render_target(run: Run, track: Track, out: str | None = None) -> Track:
+    """The frame with only the target's box drawn (vision marks style 'target'), as the VLM's reference clip uses."""
+    body = MarksRequest(scene_id=run.state.scene.scene_id, frame=track.frame, style="target",
+                        marks=[Mark(id=0, box_xyxy=track.box_xyxy, mask=track.mask)],
+                        out=out or f"{run.job_dir_ref}/clip/{track.frame:05d}.png")
+    rendered = await run.meter.call("vision", VISION_MARKS, body, MarksResponse)
+    return Track(frame=track.frame, box_xyxy=track.box_xyxy, mask=track.mask, instance_id=track.instance_id,
+                 image=rendered.image)
+
+
+async def render_targets(run: Run, tracks: Sequence[Track]) -> list[Track]:
+    return list(await asyncio.gather(*(render_target(run, t) for t in tracks)))
+
+
+__all__ = [
+    "ArgmaxArgs",
+    "ArgmaxOut",
+    "TargetOut",
+    "argmax_image_and_seg_id",
+    "mark_target",
+    "render_target",
+    "render_targets",
+    "segment_target_in_reference",
+    "select_mark",
+    "track_of",
+]
