@@ -34,12 +34,8 @@ from tab_schemas.vision import FrameInstances, Instance, PointPrompt, SegmentPoi
 
 #: Point-prompted frames per job at most: 300 coarse frames + 30 keeps the issue's 330 frame-prompt pairs.
 MGE_MAX_POINT_PROMPTS = 30
-
-
 #: Box IoU with a target-class instance that a point-prompted mask needs to be kept.
 MGE_CLASS_IOU = 0.5
-
-
 #: Share of a cloud's visible anchors a frame's mask must cover to count as the same object (geometry's
 #: `mask_support`); a neighbour's mask covers few of them even where the two boxes overlap in the image.
 MIN_MASK_SUPPORT = 0.5

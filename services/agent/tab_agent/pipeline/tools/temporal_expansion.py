@@ -44,20 +44,19 @@ from tab_schemas.vision import FrameInstances, Instance
 from tab_schemas.vlm import FrameImage, VerifyTrackRequest, VerifyTrackResponse
 
 T = TypeVar("T")
-
-
 #: Frames of a direction's first speculative window (then doubling up to the schedule's window).
 START_WINDOW = 2
-
+#: Minimum box IoU with the previous frame's target for an instance to be the same target in the next frame.
+MIN_ASSOCIATION_IOU = 0.1
+#: Box IoU above which the best-overlapping instance is the target without asking the VLM (no rival overlaps).
+CLEAR_ASSOCIATION_IOU = 0.5
+#: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
+CLIP_MAX = 8
 
 StopReason = Literal["vlm_no", "no_instance", "budget", "end_of_video", "already_collected"]
-
-
 #: Prepare candidates for frames ahead of `previous`: returns one item per frame for the longest prefix whose
 #: frames hold an instance of the target (association is geometric, so it is a pure local chain).
 Prepare = Callable[[T, Sequence[int]], Awaitable[list[T]]]
-
-
 #: Verify each candidate k against `clip + candidates[:k]`; answers in order.
 Verify = Callable[[list[T], list[T]], Awaitable[list[bool]]]
 
@@ -112,14 +111,6 @@ async def expand_direction(
     return DirectionResult(accepted, "budget", verified)
 
 
-#: Minimum box IoU with the previous frame's target for an instance to be the same target in the next frame.
-MIN_ASSOCIATION_IOU = 0.1
-
-
-#: Box IoU above which the best-overlapping instance is the target without asking the VLM (no rival overlaps).
-CLEAR_ASSOCIATION_IOU = 0.5
-
-
 def associate(previous: Track, frame: int, instances: FrameInstances) -> Track | None:
     """The instance of `frame` that continues `previous`: highest box IoU, at least `MIN_ASSOCIATION_IOU`.
 
@@ -155,10 +146,6 @@ def clip_image(track: Track) -> FrameImage:
     if track.image is None:
         raise ValueError(f"track of frame {track.frame} has no rendered image")
     return FrameImage(frame=track.frame, image=track.image, box_xyxy=track.box_xyxy)
-
-
-#: Frames of the reference clip shown per verification: the seed view plus the most recent collected frames.
-CLIP_MAX = 8
 
 
 class ExpansionArgs(StrictModel):
