@@ -180,10 +180,17 @@ async def test_view_tries(scene: tuple[Path, ReferringQuery], monkeypatch: pytes
     assert len(tried_ours) == MAX_VIEW_TRIES < len(tried_authors) == ranked
 
 
+def test_prompt_layout(runs: dict[str, Logged]) -> None:
+    ours, authors = runs["ours"], runs["authors"]
+    for path in (VLM_SCENE_FILTER, VLM_SCORE):
+        assert {b["layout"] for b in ours.bodies(path)} == {"shared_prefix"}, path
+        assert {b["layout"] for b in authors.bodies(path)} == {"per_tool"}, path
+
+
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
                "single_candidate_shortcut", "view_tries", "fine_filter_capped", "off_target_check",
-               "reidentify_collected", "mge_capped_point_prompts"}
+               "reidentify_collected", "mge_capped_point_prompts", "shared_prompt_prefix"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from tab_schemas.agent import GroundOptions
+from tab_schemas.vlm import PromptLayout
 
 ScheduleName = Literal["ours", "authors"]
 
@@ -62,6 +63,15 @@ class Schedule:
     #: one batch; the authors take every visible coarse frame (notes 2.4: C <= M) and choose among its
     #: text-prompted instances.
     mge_capped_point_prompts: bool
+    #: The fine filter's and the scoring's prompts open with one shared system prompt and the frame's image, so
+    #: that a server with prefix caching computes each frame's image once for both judgments and for later
+    #: queries on the scene (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system
+    #: prompt before the image.
+    shared_prompt_prefix: bool
+
+    @property
+    def prompt_layout(self) -> PromptLayout:
+        return "shared_prefix" if self.shared_prompt_prefix else "per_tool"
 
     def chunks(self, frames: list[int]) -> list[list[int]]:
         """`frames` split into the requests this schedule sends, in order."""
@@ -78,12 +88,12 @@ class Schedule:
 OURS = Schedule(
     name="ours", frames_per_request=None, cache=True, coarse_presence_only=False, ste_window=STE_WINDOW,
     geometric_association=True, single_candidate_shortcut=True, view_tries=MAX_VIEW_TRIES, fine_filter_capped=True,
-    off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True,
+    off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True, shared_prompt_prefix=True,
 )
 AUTHORS = Schedule(
     name="authors", frames_per_request=1, cache=False, coarse_presence_only=True, ste_window=1,
     geometric_association=False, single_candidate_shortcut=False, view_tries=None, fine_filter_capped=False,
-    off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False,
+    off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False, shared_prompt_prefix=False,
 )
 SCHEDULES: dict[str, Schedule] = {s.name: s for s in (OURS, AUTHORS)}
 

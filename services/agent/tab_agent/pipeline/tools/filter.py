@@ -128,7 +128,7 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
     results = []
     for chunk in state.schedule.chunks(picked):
         body = SceneFilterRequest(query=state.request.query, parsed=parsed_query(run),
-                                  frames=[state.frame_image(f) for f in chunk])
+                                  frames=[state.frame_image(f) for f in chunk], layout=state.schedule.prompt_layout)
         results += (await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)).results
     kept = [r.frame for r in results if r.status == "ok" and r.answer]
     if not kept:
@@ -161,7 +161,7 @@ async def vlm_score(run: Run, args: VlmScoreArgs) -> ScoreOut:
     results = []
     for chunk in state.schedule.chunks(source):
         body = ScoreRequest(query=state.request.query, parsed=parsed_query(run),
-                            frames=[state.frame_image(f) for f in chunk])
+                            frames=[state.frame_image(f) for f in chunk], layout=state.schedule.prompt_layout)
         results += (await run.meter.call("vlm", VLM_SCORE, body, ScoreResponse)).results
     state.scores = {r.frame: (r.score or 0.0) if r.status == "ok" else 0.0 for r in results}
     ranked = sorted(source, key=lambda f: (-state.scores.get(f, 0.0), -state.coarse_scores.get(f, 0.0), f))
