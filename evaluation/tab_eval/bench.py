@@ -4,8 +4,10 @@ Fair by construction:
 * the two rows differ only in `GroundOptions.schedule` (tab_agent.pipeline.schedule): same planner (the skill
   executor), same tools, same stack, same queries; the ReAct controller's cost is its own optional row
   (`--controller-row`: our schedule with the ReAct planner), never mixed into a schedule's figures;
-* one job at a time, each query from a cold model cache, timed from the job's `started_at` to its
-  `finished_at` (queue wait excluded);
+* one job at a time, each query from a cold model cache (the services' result caches emptied and the simulated
+  VLM server's prefix cache reset), timed from the job's `started_at` to its `finished_at` (queue wait
+  excluded); one untimed job per scene first, so that neither row pays for the simulators' own start-up
+  (reading ground truth, their in-memory views), which stands for no model cost;
 * the simulated models wait as the models they stand for would on one H100, with shared capacity
   (tab_sim.latency: VLM prefill shared by the calls in flight plus decode, vision one batch at a time).
 Reported: p50/p95 wall, Acc@0.5 with a 95% bootstrap interval per row, the work ratios beside the time ratio,
@@ -25,6 +27,8 @@ from datetime import UTC, datetime
 from pathlib import Path
 from statistics import median
 from typing import Any
+
+import httpx
 
 from tab_eval.datasets import EvalQuery, GTIndex
 from tab_eval.records import ResultRecord
@@ -58,6 +62,13 @@ class BenchContext:
     data_root: Path
     gt: GTIndex
     out_dir: Path
+    simvlm_url: str | None = None
+
+    def cold(self, scene_id: str) -> None:
+        """Every model cache of the scene empty: the services' result caches and the VLM server's prefix cache."""
+        clear_model_caches(self.data_root, scene_id)
+        if self.simvlm_url:
+            httpx.post(f"{self.simvlm_url}/reset_prefix_cache", timeout=10).raise_for_status()
 
 
 def pick_queries(queries: list[EvalQuery], scene_ids: list[str], n: int) -> list[EvalQuery]:
@@ -88,12 +99,24 @@ def repeat_pairs(queries: list[EvalQuery]) -> list[tuple[EvalQuery, EvalQuery]]:
 
 def _one(ctx: BenchContext, q: EvalQuery, options: GroundOptions, results: Path, *, cold: bool) -> ResultRecord:
     if cold:
-        clear_model_caches(ctx.data_root, q.scene_id)
+        ctx.cold(q.scene_id)
     cfg = EvalConfig(base_url=ctx.base_url, concurrency=1, options=options, progress=False)
     rows = asyncio.run(run_eval([q], ctx.gt, results, cfg)).records
     if not rows:
         raise RuntimeError(f"query {q.query_id} was skipped: {results} already holds it")
     return rows[0]
+
+
+def warm_up(ctx: BenchContext, queries: list[EvalQuery], scene_ids: list[str]) -> None:
+    """One untimed job per scene (its last query), so the simulators have read the scene before any timed job;
+    every timed job then starts from cold model caches anyway."""
+    results = ctx.out_dir / "warm_up.jsonl"
+    results.unlink(missing_ok=True)
+    for scene in scene_ids:
+        mine = [q for q in queries if q.scene_id == scene]
+        if mine:
+            _one(ctx, mine[-1], ROWS["ours"], results, cold=True)
+    results.unlink(missing_ok=True)
 
 
 def run_row(ctx: BenchContext, name: str, options: GroundOptions, queries: list[EvalQuery]) -> list[ResultRecord]:
@@ -138,10 +161,12 @@ def run_bench(args: argparse.Namespace) -> dict[str, Any]:
     queries = pick_queries(all_queries, scene_ids, args.queries)
     out_dir = Path(args.out) / "bench"
     out_dir.mkdir(parents=True, exist_ok=True)
-    with dev_stack(data_root, LATENCY_ENV) as base_url:
+    urls: dict[str, str] = {}
+    with dev_stack(data_root, LATENCY_ENV, urls=urls) as base_url:
         for scene_id in scene_ids:
             register(base_url, scene_id)
-        ctx = BenchContext(base_url, data_root, gt, out_dir)
+        ctx = BenchContext(base_url, data_root, gt, out_dir, simvlm_url=urls.get("simvlm"))
+        warm_up(ctx, all_queries, scene_ids)
         rows = {name: run_row(ctx, name, options, queries) for name, options in ROWS.items()}
         controller = run_row(ctx, "controller", CONTROLLER_ROW, queries) if args.controller_row else None
         repeats = run_repeats(ctx, all_queries)

@@ -39,8 +39,10 @@ def devstack_module() -> ModuleType:
 
 
 @contextmanager
-def dev_stack(data_root: Path, env: dict[str, str], run_dir: Path | None = None) -> Iterator[str]:
-    """Start every service on free ports with `env` added, yield the agent's base URL, stop them all after."""
+def dev_stack(data_root: Path, env: dict[str, str], run_dir: Path | None = None,
+              urls: dict[str, str] | None = None) -> Iterator[str]:
+    """Start every service on free ports with `env` added, yield the agent's base URL, stop them all after.
+    `urls`, if given, receives every service's base URL by name (the bench resets the simulated VLM's cache)."""
     mod = devstack_module()
     ports = {name: mod.free_port() for name in mod.DEFAULT_PORTS}
     base = data_root.parent / "stack"
@@ -50,6 +52,8 @@ def dev_stack(data_root: Path, env: dict[str, str], run_dir: Path | None = None)
     root.mkdir(parents=True, exist_ok=True)
     stack = mod.DevStack(root=root, data_dir=data_root, ports=ports, extra_env=dict(env))
     stack.start()
+    if urls is not None:
+        urls.update({name: str(url) for name, url in stack.urls.items()})
     try:
         yield str(stack.urls["agent"])
     finally:

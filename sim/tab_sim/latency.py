@@ -169,6 +169,12 @@ class PrefixCache:
     def used_tokens(self) -> int:
         return self._used
 
+    def clear(self) -> int:
+        """Drop every block; returns the tokens they held."""
+        dropped, self._used = self._used, 0
+        self._blocks.clear()
+        return dropped
+
 
 @dataclass
 class VLMLatency:
@@ -193,6 +199,9 @@ class VLMLatency:
         """The prompt's uncached tokens at this call's share of the prefill rate; then its blocks are cached."""
         await self._prefill.serve(float(max(0, prompt_tokens - cached_tokens)))
         self._cache.insert(parts)
+
+    def reset_cache(self) -> int:
+        return self._cache.clear()
 
     async def decode(self, completion_tokens: int) -> None:
         if self.decode_s_per_token > 0:

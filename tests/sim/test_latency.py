@@ -93,3 +93,9 @@ async def test_prefill_skips_the_cached_prefix_and_caches_after_it() -> None:
     warm = loop.time() - start
     # cold: 496 tokens at 500/s; warm: one token (2 ms) plus what a loaded machine adds
     assert cached == 495 and 0.99 <= cold < 0.992 + SLACK and warm < SLACK
+
+
+def test_prefix_cache_clear_empties_it() -> None:
+    cache = PrefixCache(capacity_tokens=5000)
+    cache.insert([("<user>i:1", 1200)])
+    assert cache.clear() == 1200 and cache.used_tokens == 0 and cache.cached_tokens([("<user>i:1", 1200)]) == 0

@@ -105,6 +105,11 @@ def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge |
         """Calls served and the peak number in flight."""
         return stats.as_dict()
 
+    @app.post("/reset_prefix_cache")
+    async def reset_prefix_cache() -> dict[str, int]:
+        """Empty the latency model's prefix cache (vLLM's endpoint of that name): a benchmark's cold query."""
+        return {"dropped_tokens": tokens.reset_cache()}
+
     @app.post("/v1/chat/completions")
     async def chat_completions(request: Request) -> JSONResponse:
         """Answer one chat completion from what its images show (or delegate a planner step)."""
