@@ -99,3 +99,14 @@ def test_prefix_cache_clear_empties_it() -> None:
     cache = PrefixCache(capacity_tokens=5000)
     cache.insert([("<user>i:1", 1200)])
     assert cache.clear() == 1200 and cache.used_tokens == 0 and cache.cached_tokens([("<user>i:1", 1200)]) == 0
+
+
+def test_a_video_costs_its_frame_pairs_and_an_image_its_fixed_count() -> None:
+    from tab_sim.vlm.app import _prompt_parts
+
+    three = "data:video/jpeg;base64,QQ==,Qg==,Qw=="
+    image = {"type": "image_url", "image_url": {"url": "data:image/jpeg;base64,QQ=="}}
+    body = {"messages": [{"role": "system", "content": "abcd" * 10},
+                         {"role": "user", "content": [{"type": "video_url", "video_url": {"url": three}}, image]}]}
+    parts = _prompt_parts(body, per_image=1200, per_video_frame=384)
+    assert [t for _, t in parts] == [10, 384 * 4, 1200]  # three frames padded to four

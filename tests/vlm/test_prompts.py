@@ -10,7 +10,7 @@ import pytest
 
 from tab_sim.vlm.reading import MARKERS as SIM_MARKERS
 from tab_sim.vlm.reading import SHARED_SYSTEM_MARKER, read_request
-from tab_vlm.backends.base import ImagePart
+from tab_vlm.backends.base import ImagePart, VideoPart
 from tab_vlm.backends.openai import message_payload
 from tab_vlm.prompts import MARKERS, PROMPT_KINDS, PromptError, build_messages, render_text
 
@@ -95,3 +95,23 @@ def test_shared_prefix_layout_puts_the_image_before_the_judgment(kind: str) -> N
     jpeg = ImagePart(jpeg=cv2.imencode(".jpg", np.zeros((48, 64, 3), np.uint8))[1].tobytes(), width=64, height=48)
     shared = build_messages(kind, [jpeg], layout="shared_prefix", **_variables(kind))  # type: ignore[arg-type]
     assert read_request([message_payload(m) for m in shared]).kind == kind
+
+
+def test_reference_clip_as_one_video_keeps_each_frames_box() -> None:
+    """The clip goes in as one `video/jpeg` input after the list of its boxes; the simulated VLM reads the frames
+    back in order with the box named for each."""
+    jpeg = ImagePart(jpeg=cv2.imencode(".jpg", np.zeros((48, 64, 3), np.uint8))[1].tobytes(), width=64, height=48)
+    reference = [{"box_xyxy": [1.0, 2.0, 30.0, 40.0], "width": 64, "height": 48},
+                 {"box_xyxy": [5.0, 6.0, 20.0, 30.0], "width": 64, "height": 48}]
+    messages = build_messages("verify_track", [jpeg], video=VideoPart((jpeg, jpeg)), query=QUERY, parsed=PARSED,
+                              reference=reference)
+    payload = [message_payload(m) for m in messages]
+    kinds = [p["type"] for p in payload[1]["content"]]
+    assert kinds.count("video_url") == 1 and kinds.count("image_url") == 1
+    assert kinds.index("video_url") < kinds.index("image_url")
+    read = read_request(payload)
+    assert read.kind == "verify_track" and [i.box for i in read.images] == [[1.0, 2.0, 30.0, 40.0],
+                                                                             [5.0, 6.0, 20.0, 30.0], None]
+    with pytest.raises(PromptError):
+        build_messages("verify_track", [jpeg, jpeg, jpeg], video=VideoPart((jpeg,)), query=QUERY, parsed=PARSED,
+                       reference=reference)

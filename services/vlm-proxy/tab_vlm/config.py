@@ -65,6 +65,17 @@ class Settings(ServiceSettings):
         description="Images one model call may carry: the server's per-prompt limit (vLLM --limit-mm-per-prompt "
         "'{\"image\": N}'); a call above it is refused with 422 too_many_images before it reaches the server.",
     )
+    clip_as_video: bool = Field(
+        default=True,
+        description="Send Semantic Temporal Expansion's reference clip as one video input (vLLM `video/jpeg` "
+        "frames), as the paper's code does, instead of one image per frame.",
+    )
+    video_max_pixels: int = Field(
+        default=786_432,
+        ge=3136,
+        description="Pixel budget per reference-clip frame sent as video: 1024x768, the reference code's size "
+        "(Qwen3-VL's 768 tokens per pair of frames).",
+    )
     jpeg_quality: int = Field(default=90, ge=30, le=100, description="JPEG quality of re-encoded images.")
     image_cache_size: int = Field(
         default=512, ge=0, description="Encoded images kept in memory (reference clips are re-sent every step)."

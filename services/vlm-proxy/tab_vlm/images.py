@@ -78,22 +78,24 @@ class ImageLoader:
         self._max_pixels = max_pixels
         self._quality = quality
         self._cache_size = cache_size
-        self._cache: OrderedDict[tuple[str, int, int], ImagePart] = OrderedDict()
+        self._cache: OrderedDict[tuple[str, int, int, int], ImagePart] = OrderedDict()
         self._lock = threading.Lock()
 
-    def load(self, ref: str) -> ImagePart:
-        """Raises `NotFound` (artifact_not_found) or `ArtifactEscape` for a bad reference."""
+    def load(self, ref: str, max_pixels: int | None = None) -> ImagePart:
+        """Within the loader's pixel budget, or `max_pixels` (a video frame's); raises `NotFound`
+        (artifact_not_found) or `ArtifactEscape` for a bad reference."""
+        budget = max_pixels or self._max_pixels
         path = resolve_ref(self._root, ref)
         if not path.is_file():
             raise NotFound(f"artifact is not a file: {ref}", code="artifact_not_found", details={"ref": ref})
         stat = path.stat()
-        key = (str(path), stat.st_mtime_ns, stat.st_size)
+        key = (str(path), stat.st_mtime_ns, stat.st_size, budget)
         with self._lock:
             hit = self._cache.get(key)
             if hit is not None:
                 self._cache.move_to_end(key)
                 return hit
-        part = encode_image(path.read_bytes(), max_pixels=self._max_pixels, quality=self._quality)
+        part = encode_image(path.read_bytes(), max_pixels=budget, quality=self._quality)
         if self._cache_size:
             with self._lock:
                 self._cache[key] = part

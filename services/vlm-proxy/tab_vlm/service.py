@@ -44,6 +44,7 @@ from tab_vlm.backends.base import (
     ImagePart,
     Message,
     Reply,
+    VideoPart,
     VLMBackend,
 )
 from tab_vlm.config import Settings
@@ -128,13 +129,17 @@ class VLMService:
 
     async def verify_track(self, req: VerifyTrackRequest) -> VerifyTrackResponse:
         frames = [*req.reference_clip, req.candidate]
-        images = await asyncio.gather(*(self._load(f.image) for f in frames))
+        clip_pixels = self.settings.video_max_pixels if self.settings.clip_as_video else None
+        clip = await asyncio.gather(*(self._load(f.image, clip_pixels) for f in req.reference_clip))
+        candidate = await self._load(req.candidate.image)
         reference = [
             {"box_xyxy": _scaled_box(f.box_xyxy, img.scale), "width": img.width, "height": img.height}
-            for f, img in zip(req.reference_clip, images, strict=False)
+            for f, img in zip(req.reference_clip, clip, strict=True)
         ]
-        messages = self._messages("verify_track", list(images), query=req.query, parsed=req.parsed.model_dump(),
-                                  reference=reference)
+        video = VideoPart(tuple(clip)) if self.settings.clip_as_video else None
+        shown = [candidate] if video is not None else [*clip, candidate]
+        messages = self._messages("verify_track", shown, video=video, query=req.query,
+                                  parsed=req.parsed.model_dump(), reference=reference)
         j = await self._judge("verify_track", "yes_no", messages, Constraint(choices=("YES", "NO")),
                               self.settings.max_tokens_yes_no, {}, frames=len({f.frame for f in frames}))
         value = j.parsed.value if j.parsed.status == "ok" else None
@@ -169,11 +174,12 @@ class VLMService:
         return ChatResponse(content=reply.text, accounting=acc)
 
     def _messages(self, kind: PromptKind, images: list[ImagePart], *, layout: PromptLayout = "per_tool",
-                  **variables: Any) -> tuple[Message, ...]:
-        return build_messages(kind, images, override_dir=self.settings.prompts_dir, layout=layout, **variables)
+                  video: VideoPart | None = None, **variables: Any) -> tuple[Message, ...]:
+        return build_messages(kind, images, override_dir=self.settings.prompts_dir, layout=layout, video=video,
+                              **variables)
 
-    async def _load(self, ref: str) -> ImagePart:
-        return await asyncio.to_thread(self.images.load, ref)
+    async def _load(self, ref: str, max_pixels: int | None = None) -> ImagePart:
+        return await asyncio.to_thread(self.images.load, ref, max_pixels)
 
     async def _judge(self, kind: str, answer: AnswerKind, messages: tuple[Message, ...], constraint: Constraint,
                      max_tokens: int, context: dict[str, Any], *, frames: int) -> Judgment:

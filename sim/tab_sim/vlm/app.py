@@ -56,9 +56,10 @@ def _planner_reply(messages: list[dict[str, str]], knowledge: SimKnowledge) -> s
     return str(policy.next_reply(messages, knowledge))
 
 
-def _prompt_parts(body: dict[str, Any], per_image: int) -> list[PromptPart]:
+def _prompt_parts(body: dict[str, Any], per_image: int, per_video_frame: int) -> list[PromptPart]:
     """The prompt as the prefix cache sees it: each text part keyed by its text (its tokens: characters / 4),
-    each image by its content hash; a message's first part carries its role."""
+    each image or video by its content hash; a message's first part carries its role. A video's frames are
+    merged in pairs (its frame count padded to even)."""
     parts: list[PromptPart] = []
     for message in body.get("messages", []):
         content = message.get("content")
@@ -71,6 +72,11 @@ def _prompt_parts(body: dict[str, Any], per_image: int) -> list[PromptPart]:
             elif item.get("type") == "image_url":
                 url = str((item.get("image_url") or {}).get("url", ""))
                 parts.append((role + "i:" + hashlib.sha256(url.encode()).hexdigest(), per_image))
+            elif item.get("type") == "video_url":
+                url = str((item.get("video_url") or {}).get("url", ""))
+                frames = url.count(",")
+                parts.append((role + "v:" + hashlib.sha256(url.encode()).hexdigest(),
+                              per_video_frame * (frames + frames % 2)))
             role = ""
     return parts
 
@@ -127,7 +133,7 @@ def create_app(settings: SimVLMSettings | None = None, knowledge: SimKnowledge |
                     return _error(400, "unrecognised prompt with images", "invalid_request_error")
                 delay = settings.call_latency_ms + settings.image_latency_ms * len(read.images)
                 await asyncio.sleep((delay + settings.extra_latency_ms) / 1000.0)
-                parts = _prompt_parts(body, settings.tokens_per_image)
+                parts = _prompt_parts(body, settings.tokens_per_image, settings.tokens_per_video_frame)
                 cached = tokens.cached_tokens(parts)
                 prompt_tokens = sum(t for _, t in parts)
                 if read.kind == "planner":

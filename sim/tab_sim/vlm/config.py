@@ -57,7 +57,12 @@ class SimVLMSettings(BaseSettings):
         "tab_sim.latency)."
     )
     clear_pixels: int = Field(default=20_000, ge=1, description="Pixels at which a target is 'clearly visible' (5).")
-    tokens_per_image: int = Field(default=1200, ge=0, description="Prompt tokens counted per image.")
+    tokens_per_image: int = Field(
+        default=1200, ge=0, description="Prompt tokens counted per image (Qwen3-VL on a 1280x960 frame)."
+    )
+    tokens_per_video_frame: int = Field(
+        default=384, ge=0, description="Prompt tokens per video frame (Qwen3-VL: 768 per pair of 1024x768 frames)."
+    )
     thumb_size: tuple[int, int] = Field(default=(32, 24), description="Thumbnail (w, h) used to identify frames.")
 
 

@@ -80,7 +80,18 @@ class ReadRequest:
 def _decode(url: str) -> np.ndarray:
     if not url.startswith("data:") or "," not in url:
         raise UnreadableRequest("images must be base64 data URLs")
-    data = base64.b64decode(url.split(",", 1)[1])
+    return _decode_jpeg(url.split(",", 1)[1])
+
+
+def _decode_video(url: str) -> list[np.ndarray]:
+    """A `video/jpeg` data URL: comma-separated base64 JPEG frames (vLLM's form of a frame list)."""
+    if not url.startswith("data:video/jpeg;base64,"):
+        raise UnreadableRequest("videos must be video/jpeg data URLs of base64 JPEG frames")
+    return [_decode_jpeg(frame) for frame in url.split(",")[1:]]
+
+
+def _decode_jpeg(b64: str) -> np.ndarray:
+    data = base64.b64decode(b64)
     img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
     if img is None:
         raise UnreadableRequest("an image could not be decoded")
@@ -101,6 +112,7 @@ def read_request(messages: list[dict[str, Any]]) -> ReadRequest:
     images: list[ShownImage] = []
     plain: list[dict[str, str]] = []
     pending_box: list[float] | None = None
+    pending_boxes: list[list[float]] = []
     for message in messages:
         content = message.get("content")
         parts = [{"type": "text", "text": content}] if isinstance(content, str) else (content or [])
@@ -111,9 +123,16 @@ def read_request(messages: list[dict[str, Any]]) -> ReadRequest:
                 message_text.append(text)
                 boxes = _TARGET_BOX.findall(text)
                 pending_box = _floats(boxes[-1]) if boxes else pending_box
+                pending_boxes += [_floats(b) for b in boxes]
             elif part.get("type") == "image_url":
                 images.append(ShownImage(_decode(part["image_url"]["url"]), pending_box))
-                pending_box = None
+                pending_box, pending_boxes = None, []
+            elif part.get("type") == "video_url":
+                # the boxes listed before a video belong to its frames, in order
+                frames = _decode_video(part["video_url"]["url"])
+                boxes_for = pending_boxes if len(pending_boxes) == len(frames) else [None] * len(frames)
+                images += [ShownImage(rgb, box) for rgb, box in zip(frames, boxes_for, strict=True)]
+                pending_box, pending_boxes = None, []
         texts.append("\n".join(message_text))
         plain.append({"role": str(message.get("role")), "content": "\n".join(message_text)})
     text = "\n".join(texts)

@@ -7,7 +7,7 @@ difference asserted here is one decision the `Schedule` object makes.
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ from tab_agent.pipeline.endpoints import (
     VLM_SELECT_MARK,
     VLM_VERIFY_TRACK,
 )
-from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, Schedule
+from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, SCHEDULES, Schedule
 from tab_agent.pipeline.tools import reference_view
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
@@ -187,10 +187,28 @@ def test_prompt_layout(runs: dict[str, Logged]) -> None:
         assert {b["layout"] for b in authors.bodies(path)} == {"per_tool"}, path
 
 
+async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged],
+                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ours segments at most `coarse_probe_frames` evenly spaced frames in the coarse filter (the scene's 30
+    frames here, under the default of 150; 10 with a smaller probe) and the frames in between later, on demand;
+    the authors' coarse filter segments every frame."""
+    root, q = scene
+    first_ours = _frames(runs["ours"].bodies(VISION_SEGMENT)[0])
+    assert len(first_ours) == 30 and OURS.coarse_probe_frames is not None and OURS.coarse_probe_frames > 30
+    authors_coarse = [f for b in runs["authors"].bodies(VISION_SEGMENT) if b["presence_only"] for f in _frames(b)]
+    assert sorted(set(authors_coarse)) == first_ours
+    monkeypatch.setitem(SCHEDULES, "ours", replace(OURS, coarse_probe_frames=10))
+    probed = await _run(root, q.description, "ours", "probe_ours")
+    bodies = probed.bodies(VISION_SEGMENT)
+    assert probed.result is not None and len(_frames(bodies[0])) == 10
+    later = {f for b in bodies[1:] for f in _frames(b)}
+    assert later and not later & set(_frames(bodies[0]))  # in-between frames, each segmented once
+
+
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
                "single_candidate_shortcut", "view_tries", "fine_filter_capped", "off_target_check",
-               "reidentify_collected", "mge_capped_point_prompts", "shared_prompt_prefix"}
+               "reidentify_collected", "mge_capped_point_prompts", "shared_prompt_prefix", "coarse_probe_frames"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+
 from tab_schemas.agent import GroundOptions
 from tab_schemas.vlm import PromptLayout
 
@@ -23,6 +25,9 @@ ScheduleName = Literal["ours", "authors"]
 STE_WINDOW = 8
 #: Ranked views our `argmax_image_and_seg_id` tries before the job fails with `no_reference_view`.
 MAX_VIEW_TRIES = 5
+#: Frames our coarse filter segments at most (`Schedule.coarse_probe_frames`): every other frame of a 300-frame
+#: scan; smaller scenes are segmented whole.
+COARSE_PROBE_FRAMES = 150
 
 
 @dataclass(frozen=True)
@@ -68,10 +73,22 @@ class Schedule:
     #: queries on the scene (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system
     #: prompt before the image.
     shared_prompt_prefix: bool
+    #: Frames the coarse filter segments at most, evenly spaced over the job's frames (None: every frame, as the
+    #: reference code's `masks_filter` does, notes 1.3 tool 3). Consecutive frames of a dense scan show nearly
+    #: the same view, so half of a 300-frame scan finds the same candidate views; the frames in between are
+    #: segmented when Semantic Temporal Expansion walks them or MGE picks them, from the same cache.
+    coarse_probe_frames: int | None
 
     @property
     def prompt_layout(self) -> PromptLayout:
         return "shared_prefix" if self.shared_prompt_prefix else "per_tool"
+
+    def coarse_probe(self, frames: list[int]) -> list[int]:
+        """The frames the coarse filter segments: all of them, or `coarse_probe_frames` evenly spaced."""
+        cap = self.coarse_probe_frames
+        if cap is None or len(frames) <= cap:
+            return list(frames)
+        return [frames[i] for i in np.unique(np.linspace(0, len(frames) - 1, cap).round().astype(int))]
 
     def chunks(self, frames: list[int]) -> list[list[int]]:
         """`frames` split into the requests this schedule sends, in order."""
@@ -89,13 +106,16 @@ OURS = Schedule(
     name="ours", frames_per_request=None, cache=True, coarse_presence_only=False, ste_window=STE_WINDOW,
     geometric_association=True, single_candidate_shortcut=True, view_tries=MAX_VIEW_TRIES, fine_filter_capped=True,
     off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True, shared_prompt_prefix=True,
+    coarse_probe_frames=COARSE_PROBE_FRAMES,
 )
 AUTHORS = Schedule(
     name="authors", frames_per_request=1, cache=False, coarse_presence_only=True, ste_window=1,
     geometric_association=False, single_candidate_shortcut=False, view_tries=None, fine_filter_capped=False,
     off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False, shared_prompt_prefix=False,
+    coarse_probe_frames=None,
 )
 SCHEDULES: dict[str, Schedule] = {s.name: s for s in (OURS, AUTHORS)}
 
 
-__all__ = ["AUTHORS", "MAX_VIEW_TRIES", "OURS", "SCHEDULES", "STE_WINDOW", "Schedule", "ScheduleName"]
+__all__ = ["AUTHORS", "COARSE_PROBE_FRAMES", "MAX_VIEW_TRIES", "OURS", "SCHEDULES", "STE_WINDOW", "Schedule",
+           "ScheduleName"]

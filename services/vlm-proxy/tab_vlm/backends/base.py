@@ -17,11 +17,19 @@ class ImagePart:
 
 
 @dataclass(frozen=True)
+class VideoPart:
+    """Frames shown as one video input, in temporal order (the paper's reference clip: Qwen3-VL merges each
+    pair of frames into one grid of visual tokens, so a clip costs about a third of the same frames as images)."""
+
+    frames: tuple[ImagePart, ...]
+
+
+@dataclass(frozen=True)
 class Message:
-    """A chat message whose content is text and images interleaved, in order."""
+    """A chat message whose content is text, images and videos interleaved, in order."""
 
     role: Literal["system", "user", "assistant"]
-    parts: tuple[str | ImagePart, ...]
+    parts: tuple[str | ImagePart | VideoPart, ...]
 
     @property
     def text(self) -> str:
@@ -29,7 +37,9 @@ class Message:
 
     @property
     def images(self) -> int:
-        return sum(1 for p in self.parts if isinstance(p, ImagePart))
+        """Pictures shown: images plus the frames of videos."""
+        return sum(1 if isinstance(p, ImagePart) else len(p.frames) if isinstance(p, VideoPart) else 0
+                   for p in self.parts)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,16 @@ from typing import Any
 
 import httpx
 
-from tab_vlm.backends.base import BackendRejected, BackendUnavailable, ChatCall, Constraint, ImagePart, Message, Reply
+from tab_vlm.backends.base import (
+    BackendRejected,
+    BackendUnavailable,
+    ChatCall,
+    Constraint,
+    ImagePart,
+    Message,
+    Reply,
+    VideoPart,
+)
 from tab_vlm.config import Settings
 
 log = logging.getLogger(__name__)
@@ -26,6 +35,10 @@ def message_payload(message: Message) -> dict[str, Any]:
         if isinstance(part, ImagePart):
             url = "data:image/jpeg;base64," + base64.b64encode(part.jpeg).decode("ascii")
             content.append({"type": "image_url", "image_url": {"url": url}})
+        elif isinstance(part, VideoPart):
+            # vLLM reads `video/jpeg` data as the comma-separated base64 JPEG frames of one video
+            frames = ",".join(base64.b64encode(f.jpeg).decode("ascii") for f in part.frames)
+            content.append({"type": "video_url", "video_url": {"url": "data:video/jpeg;base64," + frames}})
         elif part:
             content.append({"type": "text", "text": part})
     return {"role": message.role, "content": content}

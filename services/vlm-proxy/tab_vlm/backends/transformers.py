@@ -23,7 +23,7 @@ from tab_common.checkpoints import (
     inspect_checkpoint,
     resolve_checkpoint,
 )
-from tab_vlm.backends.base import BackendUnavailable, ChatCall, ImagePart, Reply
+from tab_vlm.backends.base import BackendUnavailable, ChatCall, ImagePart, Reply, VideoPart
 from tab_vlm.config import Settings
 
 
@@ -57,14 +57,17 @@ def checkpoint_spec(folder: Path) -> CheckpointSpec:
 
 
 def _hf_messages(call: ChatCall) -> list[dict[str, Any]]:
-    """Our messages in the processor's chat format; images as PIL in their original order."""
+    """Our messages in the processor's chat format; images as PIL in their original order. A video's frames go
+    in as consecutive images: this in-process backend serves development and checks, where the token saving of
+    a video input does not matter, and every image processor takes images."""
     out: list[dict[str, Any]] = []
     for message in call.messages:
         content: list[dict[str, Any]] = []
         for part in message.parts:
-            if isinstance(part, ImagePart):
-                content.append({"type": "image", "image": Image.open(io.BytesIO(part.jpeg)).convert("RGB")})
-            elif part:
+            frames = part.frames if isinstance(part, VideoPart) else (part,) if isinstance(part, ImagePart) else ()
+            for frame in frames:
+                content.append({"type": "image", "image": Image.open(io.BytesIO(frame.jpeg)).convert("RGB")})
+            if isinstance(part, str) and part:
                 content.append({"type": "text", "text": part})
         out.append({"role": message.role, "content": content})
     return out

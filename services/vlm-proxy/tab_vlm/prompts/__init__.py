@@ -9,6 +9,7 @@ how text and images interleave.
 from __future__ import annotations
 
 import json
+import re
 from functools import lru_cache
 from pathlib import Path
 from typing import Any, Literal
@@ -25,11 +26,12 @@ from jinja2 import (
 )
 
 from tab_schemas.vlm import PromptLayout
-from tab_vlm.backends.base import ImagePart, Message
+from tab_vlm.backends.base import ImagePart, Message, VideoPart
 
 PromptKind = Literal["parse_query", "scene_filter", "score", "verify_track", "select_mark"]
 PROMPT_KINDS: tuple[PromptKind, ...] = ("parse_query", "scene_filter", "score", "verify_track", "select_mark")
 IMAGE_SLOT = "[[IMAGE]]"
+VIDEO_SLOT = "[[VIDEO]]"
 
 MARKERS: dict[PromptKind, str] = {
     "parse_query": "You are working on a 3D visual grounding task.",
@@ -75,29 +77,45 @@ def render_text(name: str, override_dir: Path | None = None, **variables: Any) -
 
 def build_messages(
     kind: PromptKind, images: list[ImagePart], *, override_dir: Path | None = None,
-    layout: PromptLayout = "per_tool", **variables: Any
+    layout: PromptLayout = "per_tool", video: VideoPart | None = None, **variables: Any
 ) -> tuple[Message, ...]:
-    """System + user messages of `kind`; the user template's image slots take `images` in order.
+    """System + user messages of `kind`; the user template's image slots take `images` in order, its video slot
+    (at most one) takes `video`.
 
     With `layout="shared_prefix"` and a user template that opens with its image, the system message is the one
     shared by every judgment and the kind's own system text follows the image (tab_schemas.vlm.PromptLayout).
     """
     system = render_text(f"{kind}.system.j2", override_dir, **variables)
-    user = render_text(f"{kind}.user.j2", override_dir, **variables)
-    chunks = user.split(IMAGE_SLOT)
-    if len(chunks) - 1 != len(images):
-        raise PromptError(f"{kind}.user.j2 has {len(chunks) - 1} image slots for {len(images)} images")
-    parts: list[str | ImagePart] = []
-    for i, chunk in enumerate(chunks):
-        if chunk.strip():
-            parts.append(chunk.strip("\n"))
-        if i < len(images):
-            parts.append(images[i])
+    user = render_text(f"{kind}.user.j2", override_dir, as_video=video is not None, **variables)
+    pieces = re.split(f"({re.escape(IMAGE_SLOT)}|{re.escape(VIDEO_SLOT)})", user)
+    slots = pieces[1::2]
+    if slots.count(IMAGE_SLOT) != len(images) or slots.count(VIDEO_SLOT) != (video is not None):
+        raise PromptError(f"{kind}.user.j2 has {slots.count(IMAGE_SLOT)} image and {slots.count(VIDEO_SLOT)} video "
+                          f"slots for {len(images)} images and {int(video is not None)} video")
+    media = iter(images)
+    parts: list[str | ImagePart | VideoPart] = []
+    for i, piece in enumerate(pieces):
+        if i % 2 == 0:
+            if piece.strip():
+                parts.append(piece.strip("\n"))
+        elif piece == IMAGE_SLOT:
+            parts.append(next(media))
+        elif video is not None:
+            parts.append(video)
     if layout == "shared_prefix" and parts and isinstance(parts[0], ImagePart):
         shared = render_text("shared.system.j2", override_dir)
         return Message("system", (shared,)), Message("user", (parts[0], system, *parts[1:]))
     return Message("system", (system,)), Message("user", tuple(parts))
 
 
-__all__ = ["IMAGE_SLOT", "MARKERS", "PROMPT_KINDS", "PromptError", "PromptKind", "build_messages", "environment",
-           "render_text"]
+__all__ = [
+    "IMAGE_SLOT",
+    "MARKERS",
+    "PROMPT_KINDS",
+    "VIDEO_SLOT",
+    "PromptError",
+    "PromptKind",
+    "build_messages",
+    "environment",
+    "render_text",
+]

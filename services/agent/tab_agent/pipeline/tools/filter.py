@@ -78,15 +78,17 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
         raise ToolUsageError("missing_prerequisite", "call read_image_files first")
     if state.coarse_attempts and state.coarse_attempts[-1][1] == 0 and args.threshold < state.coarse_attempts[-1][0]:
         run.fallback(f"coarse_threshold_lowered:{state.coarse_attempts[-1][0]}->{args.threshold}")
+    probe = state.schedule.coarse_probe(state.frames)
     if state.options.coarse == "detect":
-        found = await _detect(run, state.frames, args.threshold)
+        found = await _detect(run, probe, args.threshold)
     else:
-        found = await segments(run, state.frames, args.threshold,
-                               presence_only=state.schedule.coarse_presence_only)
-    kept = [f for f in state.frames if found[f].instances]
+        found = await segments(run, probe, args.threshold, presence_only=state.schedule.coarse_presence_only)
+    kept = [f for f in probe if found[f].instances]
     state.coarse_attempts.append((args.threshold, len(kept)))
     state.threshold = args.threshold
     state.frame_sets["coarse"] = kept
+    probed = set(probe)
+    state.frame_sets["unprobed"] = [f for f in state.frames if f not in probed]
     state.coarse_scores = {f: _view_score(found[f]) for f in kept}
     left = [t for t in state.ladder() if t < args.threshold]
     return ObjectFilterOut(frames="coarse", count=len(kept), threshold=args.threshold,
