@@ -143,3 +143,13 @@ def test_the_simulated_react_planner_takes_the_skill_steps_in_order(ste: bool, m
         msgs += [{"role": "assistant", "content": reply},
                  {"role": "user", "content": "Observation: " + json.dumps(obs)}]
     assert taken == expected
+
+
+def test_unprobed_frames_next_to_a_kept_frame_are_mge_candidates() -> None:
+    from tab_agent.pipeline.tools.filter import _between_kept
+
+    frames = [0, 1, 2, 3, 4, 5, 6, 7, 8]
+    probed = {0, 2, 4, 6, 8}
+    assert _between_kept(frames, probed, kept={2}) == [1, 3]
+    assert _between_kept(frames, probed, kept={8}) == [7]
+    assert _between_kept(frames, probed, kept=set()) == []

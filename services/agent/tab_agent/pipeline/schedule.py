@@ -76,7 +76,8 @@ class Schedule:
     #: Frames the coarse filter segments at most, evenly spaced over the job's frames (None: every frame, as the
     #: reference code's `masks_filter` does, notes 1.3 tool 3). Consecutive frames of a dense scan show nearly
     #: the same view, so half of a 300-frame scan finds the same candidate views; the frames in between are
-    #: segmented when Semantic Temporal Expansion walks them or MGE picks them, from the same cache.
+    #: segmented when Semantic Temporal Expansion walks them or MGE picks them (among those next to a frame the
+    #: coarse filter kept), from the same cache.
     coarse_probe_frames: int | None
 
     @property

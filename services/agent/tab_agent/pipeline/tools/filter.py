@@ -87,13 +87,19 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
     state.coarse_attempts.append((args.threshold, len(kept)))
     state.threshold = args.threshold
     state.frame_sets["coarse"] = kept
-    probed = set(probe)
-    state.frame_sets["unprobed"] = [f for f in state.frames if f not in probed]
+    state.frame_sets["unprobed"] = _between_kept(state.frames, set(probe), set(kept))
     state.coarse_scores = {f: _view_score(found[f]) for f in kept}
     left = [t for t in state.ladder() if t < args.threshold]
     return ObjectFilterOut(frames="coarse", count=len(kept), threshold=args.threshold,
                            first=kept[0] if kept else None, last=kept[-1] if kept else None,
                            lower_thresholds_left=left)
+
+
+def _between_kept(frames: list[int], probed: set[int], kept: set[int]) -> list[int]:
+    """Frames the coarse filter did not probe whose neighbour in the job's order it kept: where the target class
+    may show (a frame between two probed frames without it most likely shows none either)."""
+    return [f for i, f in enumerate(frames) if f not in probed
+            and any(0 <= j < len(frames) and frames[j] in kept for j in (i - 1, i + 1))]
 
 
 def _view_score(found: FrameInstances) -> float:

@@ -84,8 +84,8 @@ async def _geometric_expansion(run: Run, prelim: ReconstructResponse, have: set[
     if prelim.status != "ok" or prelim.cloud is None or prelim.stats.centroid is None:
         run.fallback("mge_skipped:invalid_preliminary_cloud")
         return []
-    # the coarse filter's frames, and those it did not probe (`Schedule.coarse_probe_frames`): segmented below
-    # only if chosen
+    # the coarse filter's frames and the unprobed frames next to them (`Schedule.coarse_probe_frames`),
+    # segmented below only if chosen
     candidates = {*state.frame_sets.get("coarse", []), *state.frame_sets.get("unprobed", [])}
     pool = sorted(f for f in candidates if f not in have)
     if not pool:
