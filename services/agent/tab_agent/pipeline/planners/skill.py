@@ -75,7 +75,7 @@ SKILL: tuple[SkillStep, ...] = (
               "Collect the target's mask in every verified frame."),
     SkillStep("10", "Initial 3D Reconstruction", "reconstruct_point_cloud", "Build the preliminary cloud.",
               call="`reconstruct_point_cloud` with masks `candidates`", args={"masks": "candidates"}),
-    SkillStep("11", "Geometric Multi-View Expansion", "centroid_complete",
+    SkillStep("11", "Multi-View Geometric Expansion", "centroid_complete",
               "Project the target's 3D centroid across other frames with z-buffer checks and segment it there.",
               call="`centroid_complete`, when geometric expansion is enabled", args={"cloud": "prelim"},
               switch="mge"),
