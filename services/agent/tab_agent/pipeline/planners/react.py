@@ -52,7 +52,7 @@ def system_prompt(registry: ToolRegistry) -> str:
 
 def user_prompt(state: PipelineState) -> str:
     """The task, plus the switches the skill's conditional steps depend on, as JSON."""
-    settings = {**switches(state.options), "threshold_ladder": state.ladder()}
+    settings: dict[str, object] = {**switches(state.options), "threshold_ladder": state.ladder()}
     return (f"The scene_id is {state.scene.scene_id}. The query is: {state.request.query}\n"
             f"Settings: {json.dumps(settings)}")
 

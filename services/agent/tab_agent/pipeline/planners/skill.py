@@ -89,7 +89,7 @@ SKILL: tuple[SkillStep, ...] = (
 )
 
 
-def switches(options: GroundOptions) -> dict[Switch, bool]:
+def switches(options: GroundOptions) -> dict[str, bool]:
     """Which conditional steps this job takes."""
     return {"ste": options.ste, "mge": options.mge, "secondary_view": options.secondary_view}
 

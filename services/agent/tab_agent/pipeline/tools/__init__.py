@@ -8,11 +8,12 @@ the boxed target), temporal_expansion (STE), geometric_expansion (MGE), build (m
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any
 
 from tab_agent.pipeline.registry import NoArgs, Tool, ToolRegistry
 from tab_agent.pipeline.tools import build, filter, geometric_expansion, parse, reference_view, temporal_expansion
 
-_TOOLS: list[Tool] = [
+_TOOLS: list[Tool[Any, Any]] = [
     Tool("query_parse",
          "Parses the job's natural-language query into target_class (noun plus up to two inherent adjectives), "
          "attributes, conditions and scene_feature. The parse is kept by the pipeline and used by every later "

@@ -226,11 +226,11 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
             return list(await asyncio.gather(*(_verify(run, [*clip, *candidates[:k]], c)
                                                for k, c in enumerate(candidates))))
 
-    kw = {"window": window, "prepare": prepare, "verify": verify}
-    fwd = await expand_direction(seed, order[pos + 1:], [seed], budget=per_direction, collected=collected, **kw)
+    fwd = await expand_direction(seed, order[pos + 1:], [seed], budget=per_direction, window=window,
+                                 prepare=prepare, verify=verify, collected=collected)
     done = collected | {t.frame for t in fwd.accepted}
     bwd = await expand_direction(seed, order[:pos][::-1], [seed, *fwd.accepted], budget=per_direction,
-                                 collected=done, **kw)
+                                 window=window, prepare=prepare, verify=verify, collected=done)
     return fwd, bwd
 
 
