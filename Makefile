@@ -8,7 +8,7 @@ PACKAGES := shared/schemas shared/common shared/scenes services/geometry service
 PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES))
 export TAB_DATA_DIR ?= $(CURDIR)/var/data
 
-.PHONY: venv lock browser test image-check lint demo up down status bench bench-all bench-sim bench-geometry bench-vision bench-vlm eval score ablation tables compose-check clean check-models gpu-check snap-eval bench-load chaos eval-real
+.PHONY: venv lock browser test image-check lint demo up down status bench bench-all bench-sim bench-geometry bench-vision bench-vlm eval score ablation tables compose-check secrets clean check-models gpu-check snap-eval bench-load chaos eval-real
 
 venv: $(STAMP)
 
@@ -111,6 +111,11 @@ compose-check: $(STAMP)
 	@for profile in sim gpu; do $$($(BIN)/python -c 'import compose, pathlib; print(pathlib.Path(compose.__file__).parent / "docker-compose")') -f docker-compose.yml --profile $$profile config -q || exit 1; done
 	@for overlay in sim gpu; do kubectl kustomize deploy/k8s/overlays/$$overlay > /dev/null || exit 1; done
 	@echo "compose profiles and Kubernetes overlays render"
+
+# ./secrets (or $TAB_SECRETS_DIR): a random service token and a first API key for tenant `default`, printed once;
+# Compose mounts these files as secrets, Kubernetes reads them into the Secret tab-secrets (docs/security.md).
+secrets: $(STAMP)
+	$(BIN)/python deploy/credentials.py init
 
 clean: down
 	rm -rf var $(VENV)

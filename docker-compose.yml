@@ -6,17 +6,27 @@
 #   docker compose -f docker-compose.yml -f vision-replicas.yml --profile gpu up
 # (`--scale vision=N` would put every replica on the same device.) Images are built from this checkout; the
 # services share the data volume through group 10001 (docs/deployment.md, "Shared data root").
+# Secure mode always: create the secrets first (`make secrets`: ./secrets/service_token and api_keys.json, and a
+# first API key printed once); `up` refuses to start without them (docs/security.md, "Compose").
 name: tab
 
 x-common-env: &common-env
   TAB_DATA_DIR: /data
   TAB_LOG_LEVEL: ${TAB_LOG_LEVEL:-INFO}
   TAB_LOG_JSON: "true"
-  # Credentials (API keys, tool-service tokens) come in as environment variables from an env file or secret
-  # store; the security issue (#19) names them. Never commit them here.
+
+# Every TAB service (agent API and worker, vision, geometry, vlm-proxy) requires and sends the service token,
+# read from the mounted secret file; it is re-read when the file changes (rotation without a restart).
+x-tab-env: &tab-env
+  <<: *common-env
+  TAB_SERVICE_TOKEN_FILE: /run/secrets/service_token
+
+x-token-secret: &token-secret
+  source: service_token
+  target: /run/secrets/service_token
 
 x-agent-env: &agent-env
-  <<: *common-env
+  <<: *tab-env
   TAB_AGENT_HOST: 0.0.0.0
   TAB_AGENT_REDIS_URL: redis://redis:6379/0
   # "vision" is the service (gpu profile) or the network alias of vision-sim (sim profile); with
@@ -36,7 +46,7 @@ x-agent: &agent
   restart: unless-stopped
 
 x-vision-env: &vision-env
-  <<: *common-env
+  <<: *tab-env
   TAB_VISION_HOST: 0.0.0.0
   TAB_VISION_PORT: "8001"
 
@@ -67,6 +77,11 @@ services:
     environment:
       <<: *agent-env
       TAB_AGENT_PORT: "8000"
+      TAB_AGENT_API_KEYS_FILE: /run/secrets/api_keys.json
+    secrets:
+      - *token-secret
+      - source: api_keys
+        target: /run/secrets/api_keys.json
     ports:
       - "${TAB_AGENT_PUBLISH_PORT:-8000}:8000"
     depends_on:
@@ -86,6 +101,8 @@ services:
       <<: *agent-env
       TAB_AGENT_WORKER_PORT: "8004"
       TAB_AGENT_WORKER_CONCURRENCY: ${TAB_AGENT_WORKER_CONCURRENCY:-4}
+    secrets:
+      - *token-secret
     expose:
       - "8004"
     stop_grace_period: 45s
@@ -117,9 +134,11 @@ services:
       dockerfile: services/geometry/Dockerfile
     image: tab/geometry:${TAB_VERSION:-dev}
     environment:
-      <<: *common-env
+      <<: *tab-env
       TAB_GEOMETRY_HOST: 0.0.0.0
       TAB_GEOMETRY_PORT: "8002"
+    secrets:
+      - *token-secret
     volumes:
       - tab-data:/data
     expose:
@@ -138,7 +157,7 @@ services:
       dockerfile: services/vlm-proxy/Dockerfile
     image: tab/vlm-proxy:${TAB_VERSION:-dev}
     environment:
-      <<: *common-env
+      <<: *tab-env
       TAB_VLM_HOST: 0.0.0.0
       TAB_VLM_PORT: "8003"
       TAB_VLM_BACKEND: openai
@@ -147,6 +166,8 @@ services:
       TAB_VLM_BASE_URL: ${TAB_VLM_BASE_URL:-http://vlm-server:8000/v1}
       TAB_VLM_MODEL: ${TAB_VLM_MODEL:-Qwen/Qwen3-VL-32B-Instruct-FP8}
       TAB_VLM_API_KEY: ${TAB_VLM_API_KEY:-EMPTY}
+    secrets:
+      - *token-secret
     volumes:
       - tab-data:/data
     expose:
@@ -177,6 +198,8 @@ services:
       <<: *vision-env
       TAB_VISION_BACKENDS: oracle
       TAB_VISION_DEVICE: cpu
+    secrets:
+      - *token-secret
     volumes:
       - tab-data:/data
     expose:
@@ -242,6 +265,8 @@ services:
       TAB_VISION_BACKENDS: ${TAB_VISION_BACKENDS:-sam3,sam3_tracker,groundingdino}
       TAB_VISION_DEVICE: cuda
       HF_TOKEN: ${HF_TOKEN:-}
+    secrets:
+      - *token-secret
     volumes:
       - tab-data:/data
       - hf-cache:/models
@@ -304,3 +329,13 @@ volumes:
   tab-data:
   redis-data:
   hf-cache:
+
+# Files on the host, bind-mounted read-only under /run/secrets/ (never baked into an image or an environment
+# variable). `make secrets` creates them; TAB_SECRETS_DIR points elsewhere (a tmpfs, a secret manager's mount).
+# Rotate by rewriting a file in place (`python deploy/credentials.py ...`): a bind mount follows the file's inode,
+# so a file replaced by rename would not be seen by running containers.
+secrets:
+  service_token:
+    file: ${TAB_SECRETS_DIR:-./secrets}/service_token
+  api_keys:
+    file: ${TAB_SECRETS_DIR:-./secrets}/api_keys.json
