@@ -44,15 +44,20 @@ def default_dir() -> Path:
 def write_in_place(path: Path, text: str) -> None:
     """Overwrite `path`'s content keeping its inode (see the module docstring), or create it.
 
-    The new text is written over the old and the rest cut off after, so a reader never sees an empty file.
-    Mode 0644 inside the 0700 folder: the containers run as uid 10001 and Compose cannot change the owner of a
-    file secret, while the folder keeps every other user of the host out.
+    The new text is written over the old and the rest cut off after, so a reader never sees an empty file. The
+    services notice a change by mtime and size: a rewrite of the same size within one clock tick would keep
+    both, so the mtime is moved past the old one. Mode 0644 inside the 0700 folder: the containers run as uid
+    10001 and Compose cannot change the owner of a file secret, while the folder keeps every other user out.
     """
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
+        before = os.fstat(fd).st_mtime_ns
         data = text.encode()
         os.pwrite(fd, data, 0)
         os.ftruncate(fd, len(data))
+        after = os.fstat(fd)
+        if after.st_mtime_ns <= before:
+            os.utime(fd, ns=(after.st_atime_ns, before + 1_000_000))
         os.fsync(fd)
     finally:
         os.close(fd)

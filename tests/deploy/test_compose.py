@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -28,12 +29,15 @@ def _compose_bin() -> str:
 
 PROFILES = ([], ["--profile", "sim"], ["--profile", "gpu"])
 ALWAYS = {"redis", "agent-api", "agent-worker", "geometry", "vlm-proxy"}
+#: Every service that requires and sends the service token (per profile, the vision service it runs).
+TOKEN_HOLDERS = {"agent-api", "agent-worker", "geometry", "vlm-proxy"}
+VISION = {"sim": "vision-sim", "gpu": "vision"}
 
 
-def _model(*args: str, files: tuple[Path, ...] = (COMPOSE,)) -> dict[str, Any]:
+def _model(*args: str, files: tuple[Path, ...] = (COMPOSE,), env: dict[str, str] | None = None) -> dict[str, Any]:
     proc = subprocess.run(
         [_compose_bin(), *(a for f in files for a in ("-f", str(f))), *args, "config", "--format", "json"],
-        capture_output=True, text=True, timeout=60, cwd=REPO,
+        capture_output=True, text=True, timeout=60, cwd=REPO, env={**os.environ, **(env or {})},
     )
     assert proc.returncode == 0, proc.stderr
     model: dict[str, Any] = json.loads(proc.stdout)
@@ -108,6 +112,7 @@ def test_vision_replicas_override_puts_one_replica_on_each_gpu(tmp_path: Path) -
     for name in ("vision-gpu2", "vision-gpu3", "vision-gpu4"):
         assert model["services"][name]["networks"]["default"]["aliases"] == ["vision"]
         assert model["services"][name]["environment"] == model["services"]["vision"]["environment"]
+        assert model["services"][name]["secrets"] == model["services"]["vision"]["secrets"]
 
 
 def test_sim_profile_runs_everything_without_a_gpu() -> None:
@@ -136,6 +141,46 @@ def test_every_long_running_service_has_a_healthcheck_and_the_worker_waits(profi
     vision = "vision-sim" if "sim" in profile else "vision"
     assert {"redis", "geometry", "vlm-proxy", vision} <= waits
     assert "8000/readyz" in " ".join(services["agent-api"]["healthcheck"]["test"])
+
+
+def secret_files(service: dict[str, Any]) -> dict[str, str]:
+    """secret name -> the path it is mounted at inside the container."""
+    return {s["source"]: s["target"] for s in service.get("secrets", [])}
+
+
+def assert_secrets_mounted(services: dict[str, Any], holders: set[str]) -> None:
+    """Each holder mounts the token where TAB_SERVICE_TOKEN_FILE points; only the agent API gets the keys."""
+    for name, service in services.items():
+        env, files = service.get("environment", {}), secret_files(service)
+        assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(env), f"{name}: a secret in its environment"
+        if name not in holders:
+            assert not files and "TAB_SERVICE_TOKEN_FILE" not in env, f"{name} needs no secret"
+            continue
+        assert "service_token" in files, f"{name} does not mount the service token"
+        assert env.get("TAB_SERVICE_TOKEN_FILE") == files["service_token"], name
+        assert files["service_token"].startswith("/run/secrets/"), name
+        if name == "agent-api":
+            assert env.get("TAB_AGENT_API_KEYS_FILE") == files["api_keys"]
+        else:
+            assert "api_keys" not in files and "TAB_AGENT_API_KEYS_FILE" not in env, f"{name} sees the API keys"
+
+
+@pytest.mark.parametrize("profile", ["sim", "gpu"])
+def test_every_tab_service_mounts_the_secrets_its_file_variables_name(profile: str) -> None:
+    model = _model("--profile", profile)
+    assert_secrets_mounted(model["services"], TOKEN_HOLDERS | {VISION[profile]})
+    assert model["secrets"]["service_token"]["file"] == str(REPO / "secrets" / "service_token")
+    assert model["secrets"]["api_keys"]["file"] == str(REPO / "secrets" / "api_keys.json")
+    # The check itself fails on a service that lost its secret (what the compose file did before).
+    del model["services"]["geometry"]["secrets"]
+    with pytest.raises(AssertionError, match="geometry does not mount"):
+        assert_secrets_mounted(model["services"], TOKEN_HOLDERS | {VISION[profile]})
+
+
+def test_secrets_folder_follows_tab_secrets_dir(tmp_path: Path) -> None:
+    model = _model("--profile", "sim", env={"TAB_SECRETS_DIR": str(tmp_path)})
+    assert {name: s["file"] for name, s in model["secrets"].items()} == {
+        "service_token": str(tmp_path / "service_token"), "api_keys": str(tmp_path / "api_keys.json")}
 
 
 def test_images_are_pinned() -> None:
