@@ -7,6 +7,7 @@ and only the GPU services ask for GPUs.
 
 from __future__ import annotations
 
+import copy
 import shutil
 import subprocess
 from pathlib import Path
@@ -184,3 +185,59 @@ def test_images_are_pinned(overlay: tuple[str, list[dict[str, Any]]]) -> None:
         image = container["image"]
         tag = image.rpartition(":")[2] if ":" in image else ""
         assert tag and tag != "latest", f"{owner}: image {image} has no pinned tag"
+
+
+#: Every TAB Deployment requires and sends the service token; only the agent API reads the API keys.
+TOKEN_HOLDERS = {"agent-api", "agent-worker", "vision", "geometry", "vlm-proxy"}
+SECRET = "tab-secrets"
+
+
+def secret_files(doc: dict[str, Any]) -> dict[str, str]:
+    """Secret key -> the path its file has in the (first) container, for the volumes of Secret `tab-secrets`."""
+    spec = pod_spec(doc)
+    volumes = {v["name"]: v["secret"] for v in spec.get("volumes", []) if v.get("secret", {}).get("secretName") == SECRET}
+    files: dict[str, str] = {}
+    for mount in spec["containers"][0].get("volumeMounts", []):
+        secret = volumes.get(mount["name"])
+        if secret is None:
+            continue
+        assert not mount.get("subPath"), "a subPath mount never sees an updated Secret (rotation)"
+        assert mount.get("readOnly") is True
+        assert secret["defaultMode"] == 0o440, "owner and the pod's fsGroup read; nobody writes, others nothing"
+        for item in secret["items"]:
+            files[item["key"]] = f"{mount['mountPath']}/{item['path']}"
+    return files
+
+
+def assert_secrets_mounted(docs: list[dict[str, Any]]) -> None:
+    for doc in docs:
+        if doc["kind"] not in (*WORKLOADS, "Job", "CronJob"):
+            continue
+        name, files = doc["metadata"]["name"], secret_files(doc)
+        env = {e["name"]: e.get("value") for e in pod_spec(doc)["containers"][0].get("env", [])}
+        assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(env), f"{name}: a secret in its environment"
+        if name not in TOKEN_HOLDERS:
+            assert not files and "TAB_SERVICE_TOKEN_FILE" not in env, f"{name} needs no secret"
+            continue
+        assert "service_token" in files, f"{name} does not mount the service token"
+        assert env.get("TAB_SERVICE_TOKEN_FILE") == files["service_token"], name
+        if name == "agent-api":
+            assert env.get("TAB_AGENT_API_KEYS_FILE") == files["api_keys.json"]
+        else:
+            assert "api_keys.json" not in files and "TAB_AGENT_API_KEYS_FILE" not in env, f"{name} sees the keys"
+
+
+def test_every_tab_deployment_mounts_the_secret_its_file_variables_name(
+    overlay: tuple[str, list[dict[str, Any]]],
+) -> None:
+    _, docs = overlay
+    assert_secrets_mounted(docs)
+    assert TOKEN_HOLDERS <= set(by_kind(docs, "Deployment"))
+    assert not by_kind(docs, "Secret"), "secrets are created by the operator, never committed"
+    assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(config_env(docs))
+    # The check fails on a Deployment that lost its mount (what the manifests did before).
+    broken = copy.deepcopy(docs)
+    (container,) = pod_spec(by_kind(broken, "Deployment")["geometry"])["containers"]
+    container["volumeMounts"] = [m for m in container["volumeMounts"] if not m["mountPath"].startswith("/run/")]
+    with pytest.raises(AssertionError, match="geometry does not mount"):
+        assert_secrets_mounted(broken)

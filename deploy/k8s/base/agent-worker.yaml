@@ -32,6 +32,9 @@ spec:
           envFrom:
             - configMapRef:
                 name: tab-env
+          env:
+            - name: TAB_SERVICE_TOKEN_FILE
+              value: /run/secrets/tab/service_token
           ports:
             - name: http
               containerPort: 8004
@@ -41,6 +44,11 @@ spec:
             capabilities:
               drop: [ALL]
           volumeMounts:
+            # The whole volume, never a subPath: only then does the kubelet update the files when the Secret
+            # changes (the services re-read them: rotation without a restart).
+            - name: secrets
+              mountPath: /run/secrets/tab
+              readOnly: true
             - name: data
               mountPath: /data
             - name: tmp
@@ -63,6 +71,14 @@ spec:
             timeoutSeconds: 3
             failureThreshold: 2
       volumes:
+        # Created by the operator (docs/security.md, "Kubernetes"); a pod does not start without it.
+        - name: secrets
+          secret:
+            secretName: tab-secrets
+            defaultMode: 288  # 0440: owner and the pod's fsGroup (10001) read, nobody writes
+            items:
+              - key: service_token
+                path: service_token
         - name: data
           persistentVolumeClaim:
             claimName: tab-data

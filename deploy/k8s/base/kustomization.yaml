@@ -18,8 +18,9 @@ resources:
   - retention.yaml
   - pdb.yaml
 configMapGenerator:
-  # Environment of every TAB container. Credentials (API keys, tool-service tokens) belong in a Secret
-  # mounted with envFrom next to this ConfigMap; the security issue (#19) names them.
+  # Environment of every TAB container. No credential here: the service token and the API keys file come from
+  # the Secret `tab-secrets` (keys `service_token`, `api_keys.json`), which the operator creates from the files
+  # of `make secrets` and every TAB Deployment mounts as files under /run/secrets/tab (docs/security.md).
   - name: tab-env
     literals:
       - TAB_DATA_DIR=/data
