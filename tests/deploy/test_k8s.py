@@ -195,7 +195,8 @@ SECRET = "tab-secrets"
 def secret_files(doc: dict[str, Any]) -> dict[str, str]:
     """Secret key -> the path its file has in the (first) container, for the volumes of Secret `tab-secrets`."""
     spec = pod_spec(doc)
-    volumes = {v["name"]: v["secret"] for v in spec.get("volumes", []) if v.get("secret", {}).get("secretName") == SECRET}
+    volumes = {v["name"]: v["secret"] for v in spec.get("volumes", [])
+               if v.get("secret", {}).get("secretName") == SECRET}
     files: dict[str, str] = {}
     for mount in spec["containers"][0].get("volumeMounts", []):
         secret = volumes.get(mount["name"])
@@ -232,7 +233,7 @@ def test_every_tab_deployment_mounts_the_secret_its_file_variables_name(
 ) -> None:
     _, docs = overlay
     assert_secrets_mounted(docs)
-    assert TOKEN_HOLDERS <= set(by_kind(docs, "Deployment"))
+    assert set(by_kind(docs, "Deployment")) >= TOKEN_HOLDERS
     assert not by_kind(docs, "Secret"), "secrets are created by the operator, never committed"
     assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(config_env(docs))
     # The check fails on a Deployment that lost its mount (what the manifests did before).
