@@ -32,6 +32,10 @@ err = Console(stderr=True)
 
 Json = Annotated[bool, typer.Option("--json", help="Print one JSON document instead of tables.")]
 Url = Annotated[str, typer.Option("--url", envvar="TAB_URL", help="Base URL of the agent API.")]
+ApiKey = Annotated[str | None, typer.Option(
+    "--api-key", envvar="TAB_API_KEY", show_default=False,
+    help="API key of a secure-mode API, sent as `Authorization: Bearer` (prefer the environment variable: a flag "
+    "shows in the process list and the shell history).")]
 
 
 def _dump(value: Any) -> Any:
@@ -45,10 +49,10 @@ def _dump(value: Any) -> Any:
 
 
 @contextmanager
-def _session(url: str, as_json: bool) -> Iterator[Client]:
+def _session(url: str, api_key: str | None, as_json: bool) -> Iterator[Client]:
     """A client; API and input errors end the command with status 1, as an envelope under --json."""
     try:
-        with Client(url) as client:
+        with Client(url, api_key=api_key) as client:
             yield client
     except ApiError as exc:
         _fail(exc.as_dict(), f"{exc.code}: {exc.message}", as_json)
@@ -116,13 +120,13 @@ def scenes_add(
     scene_id: Annotated[str | None, typer.Option(help="Scene id (one path only); default: the name.")] = None,
     max_frames: Annotated[int | None, typer.Option(help="Subsample evenly to at most this many frames.")] = None,
     server_path: Annotated[bool, typer.Option(help="PATHS are folders under the server's data root.")] = False,
-    url: Url = DEFAULT_URL, as_json: Json = False,
+    url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False,
 ) -> None:
     """Register one or more scans (uploaded, or already on the server with --server-path)."""
     if scene_id and len(paths) > 1:
         _fail({"error": {"code": "invalid_input", "message": "--scene-id needs exactly one path"}},
               "--scene-id needs exactly one path", as_json)
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         added = []
         for path in paths:
             if not server_path and not Path(path).exists():
@@ -135,9 +139,9 @@ def scenes_add(
 
 
 @scenes_app.command("list")
-def scenes_list(url: Url = DEFAULT_URL, as_json: Json = False) -> None:
+def scenes_list(url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False) -> None:
     """Every registered scene."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         scenes = client.scenes()
         table = Table("scene", "layout", "frames", "valid", "ground truth")
         for s in scenes:
@@ -154,10 +158,10 @@ def ground(
     wait: Annotated[bool, typer.Option("--wait", help="Follow the job to its end.")] = False,
     object_id: Annotated[str | None, typer.Option(help="Benchmark object id (ScanRefer export).")] = None,
     ann_id: Annotated[str | None, typer.Option(help="Benchmark annotation id (ScanRefer export).")] = None,
-    url: Url = DEFAULT_URL, as_json: Json = False,
+    url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False,
 ) -> None:
     """Submit a grounding job; with --wait, a live progress bar and then the box, confidence and accounting."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         parsed = json.loads(options) if options else None
         job = client.ground(scene, query, parsed, object_id=object_id, ann_id=ann_id)
         if not wait:
@@ -188,34 +192,35 @@ def _follow(job: Any) -> JobPublic:
 @jobs_app.command("list")
 def jobs_list(
     status: Annotated[JobStatus | None, typer.Option(help="Only jobs in this status.")] = None,
-    limit: Annotated[int, typer.Option(min=1, max=100)] = 20, url: Url = DEFAULT_URL, as_json: Json = False,
+    limit: Annotated[int, typer.Option(min=1, max=100)] = 20, url: Url = DEFAULT_URL, api_key: ApiKey = None,
+    as_json: Json = False,
 ) -> None:
     """Jobs, newest first."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         page = client.jobs(status=status, limit=limit)
         _emit(page, as_json, lambda: out.print(_jobs_table(page.data)))
 
 
 @jobs_app.command("show")
-def jobs_show(job_id: str, url: Url = DEFAULT_URL, as_json: Json = False) -> None:
+def jobs_show(job_id: str, url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False) -> None:
     """A job's state, box and accounting."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         job = client.job(job_id).state
         _emit(job, as_json, lambda: _show_job(job))
 
 
 @jobs_app.command("cancel")
-def jobs_cancel(job_id: str, url: Url = DEFAULT_URL, as_json: Json = False) -> None:
+def jobs_cancel(job_id: str, url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False) -> None:
     """Cancel a queued or running job."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         job = client.job(job_id).cancel()
         _emit(job, as_json, lambda: out.print(f"{job_id}: {job.status.value} (cancellation requested)"))
 
 
 @jobs_app.command("delete")
-def jobs_delete(job_id: str, url: Url = DEFAULT_URL, as_json: Json = False) -> None:
+def jobs_delete(job_id: str, url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False) -> None:
     """Remove a finished job and its files."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         client.job(job_id).delete()
         _emit({"job_id": job_id, "deleted": True}, as_json, lambda: out.print(f"{job_id} deleted"))
 
@@ -225,10 +230,10 @@ def jobs_artifacts(
     job_id: str,
     download: Annotated[list[str] | None, typer.Option(help="Save this file, export or result artifact.")] = None,
     dest: Annotated[Path, typer.Option(help="Folder (or file) to save downloads to.")] = Path("."),
-    url: Url = DEFAULT_URL, as_json: Json = False,
+    url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False,
 ) -> None:
     """List a job's files (and exports); --download NAME saves one (repeatable)."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         job = client.job(job_id)
         if download:
             if len(download) > 1:
@@ -250,10 +255,10 @@ def jobs_artifacts(
 def open_job(
     job_id: str,
     print_only: Annotated[bool, typer.Option("--print-only", help="Print the URL; start no browser.")] = False,
-    url: Url = DEFAULT_URL, as_json: Json = False,
+    url: Url = DEFAULT_URL, api_key: ApiKey = None, as_json: Json = False,
 ) -> None:
     """Open the job's viewer page in a browser."""
-    with _session(url, as_json) as client:
+    with _session(url, api_key, as_json) as client:
         client.job(job_id)
         page = client.viewer_url(job_id)
         if not print_only:

@@ -61,6 +61,19 @@ class ClientSettings:
         return f"{self.base_url}/viewer/jobs/{job_id}"
 
 
+def request_headers(api_key: str | None, headers: Mapping[str, str] | None) -> dict[str, str]:
+    """Headers every call sends: `headers` plus `Authorization: Bearer` with `api_key`, else `TAB_API_KEY`.
+
+    Read when a client is made (not at import), so a key exported later or rotated between runs is used; an
+    empty key means none (an open-mode API).
+    """
+    key = api_key if api_key is not None else os.environ.get("TAB_API_KEY")
+    merged = dict(headers or {})
+    if key and key.strip():
+        merged["Authorization"] = f"Bearer {key.strip()}"
+    return merged
+
+
 def scene_body(server_path: str, scene_id: str | None, max_frames: int | None) -> dict[str, Any]:
     """JSON registration of a folder already under the server's data root."""
     return {"path": server_path, "scene_id": scene_id, "max_frames": max_frames}

@@ -22,10 +22,12 @@ class Client:
     def __init__(
         self, base_url: str = core.DEFAULT_URL, *, timeout: float = 30.0, attempts: int = 5, max_reconnects: int = 10,
         reconnect_delay_s: float = 0.5, transport: httpx.BaseTransport | None = None,
-        headers: Mapping[str, str] | None = None,
+        headers: Mapping[str, str] | None = None, api_key: str | None = None,
     ) -> None:
+        """`api_key`: the bearer key of a secure-mode API (default: the `TAB_API_KEY` environment variable)."""
         self.settings = core.ClientSettings(base_url, timeout, attempts, max_reconnects, reconnect_delay_s)
-        self.http = httpx.Client(base_url=self.settings.base_url, timeout=timeout, transport=transport, headers=headers)
+        self.http = httpx.Client(base_url=self.settings.base_url, timeout=timeout, transport=transport,
+                                 headers=core.request_headers(api_key, headers))
 
     def __enter__(self) -> Client:
         return self

@@ -11,7 +11,7 @@ from fastapi import FastAPI
 from redis.exceptions import RedisError
 
 from tab_agent import __version__
-from tab_agent.api.main import ROUTERS
+from tab_agent.api.main import PUBLIC_ROUTERS, ROUTERS
 from tab_agent.api.sse import StreamSlots
 from tab_agent.clients.tools import ToolClientPool
 from tab_agent.config import Settings
@@ -62,12 +62,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def scrape(app: FastAPI) -> None:
         await refresh_queue_gauges(app.state.queue)
 
-    return build_app(
+    app = build_app(
         service="agent", version=__version__, routers=ROUTERS, lifespan=lifespan, readiness=READINESS,
         advisory=ADVISORY, on_scrape=scrape, state={"settings": settings, "keyring": keyring}, settings=settings,
         guard=get_tenant, uploads={"/v1/scenes": (settings.max_upload_mb << 20) + (1 << 20)},
         extra_schemas=[SceneRegisterRequest], unavailable=[RedisError],
     )
+    # Without a key: a browser must load the viewer before it can ask its user for one.
+    for router in PUBLIC_ROUTERS:
+        app.include_router(router)
+    return app
 
 
 __all__ = ["create_app"]

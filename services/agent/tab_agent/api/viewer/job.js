@@ -1,6 +1,8 @@
 // The job page: follows the job's event stream (stages, progress), then draws its result, pictures, 3D view,
-// trace, accounting and artifacts. `document.body.dataset.ready` becomes "true" once everything is drawn.
-import { el, fmt, getJSON, url } from './api.js';
+// trace, accounting and artifacts. `document.body.dataset.ready` becomes "true" once everything is drawn, "key"
+// when the API wants an API key (the key form is shown), "error" otherwise.
+import { fetchEventSource } from '@microsoft/fetch-event-source';
+import { KeyRequired, authHeaders, downloadLink, el, failure, fmt, getJSON, picture, url } from './api.js';
 import { drawScene } from './scene3d.js';
 
 const jobId = decodeURIComponent(location.pathname.split('/').filter(Boolean).pop());
@@ -22,19 +24,35 @@ function addStage(event) {
   setProgress(progress);
 }
 
+/** A refusal that reconnecting cannot fix (4xx); anything else (a dropped link, a 503) is retried. */
+class Refused extends Error {}
+
+// fetch-based, so the stream carries the API key; it resumes after a dropped connection with Last-Event-ID.
 function follow(links) {
-  return new Promise((resolve) => {
-    const source = new EventSource(url(links.events));
-    source.addEventListener('stage', (m) => addStage(JSON.parse(m.data)));
-    source.addEventListener('progress', (m) => setProgress(JSON.parse(m.data).data.progress));
-    source.addEventListener('status', (m) => {
+  const done = new AbortController();
+  return fetchEventSource(url(links.events), {
+    headers: authHeaders(),
+    signal: done.signal,
+    openWhenHidden: true,
+    async onopen(response) {
+      if (response.ok) return;
+      const error = await failure(response);
+      throw response.status < 500 && !(error instanceof KeyRequired) ? new Refused(error.message) : error;
+    },
+    onmessage(m) {
       const event = JSON.parse(m.data);
+      if (m.event === 'stage') addStage(event);
+      if (m.event === 'progress') setProgress(event.data.progress);
+      if (m.event !== 'status') return;
       $('status').textContent = event.data.status;
       $('status').className = `status ${event.data.status}`;
       if (event.message) $('message').textContent = event.message;
-      if (event.data.terminal) { source.close(); resolve(); }
-    });
-    // The browser reconnects by itself (sending Last-Event-ID); nothing to do on a transient error.
+      if (event.data.terminal) done.abort();
+    },
+    onerror(err) {
+      if (err instanceof Refused || err instanceof KeyRequired) throw err;
+      return 1000;
+    },
   });
 }
 
@@ -55,12 +73,15 @@ function showResult(job) {
   const names = { 'target.ply': 'target cloud (PLY, colour)', 'box.ply': 'box mesh (PLY)',
                   'scanrefer.json': 'ScanRefer prediction' };
   $('exports').replaceChildren('Download: ', ...Object.entries(job.links.exports).flatMap(([name, href], i) => [
-    i ? ' · ' : '', el('a', { href: url(href), download: '' }, names[name] ?? name)]));
-  for (const [key, id] of [['marks_view', 'marks-view'], ['reference_view', 'reference-view'],
-                           ['box_views', 'box-views']]) {
+    i ? ' · ' : '', downloadLink(href, names[name] ?? name, `${job.job_id}_${name}`)]));
+}
+
+async function showPictures(job) {
+  const views = [['marks_view', 'marks-view'], ['reference_view', 'reference-view'], ['box_views', 'box-views']];
+  await Promise.all(views.map(async ([key, id]) => {
     const href = job.links.result_artifacts[key];
-    if (href) $(id).prepend(el('img', { src: url(href), alt: key }));
-  }
+    if (href) $(id).prepend(await picture(href, key));
+  }));
 }
 
 function showAccounting(job) {
@@ -87,7 +108,7 @@ async function showTrace(job) {
 async function showArtifacts(job) {
   const list = await getJSON(job.links.artifacts);
   $('artifacts').replaceChildren(...list.data.map((a) => el('li', {},
-    el('a', { href: url(`${job.links.artifacts}/${a.name}`) }, a.name), el('span', { class: 'muted' },
+    downloadLink(`${job.links.artifacts}/${a.name}`, a.name), el('span', { class: 'muted' },
       ` ${(a.size_bytes / 1024).toFixed(1)} KiB`))));
 }
 
@@ -100,12 +121,13 @@ async function main() {
   job = await getJSON(job.links.job);
   showResult(job);
   showAccounting(job);
-  await Promise.all([showTrace(job), showArtifacts(job),
+  await Promise.all([showTrace(job), showArtifacts(job), showPictures(job),
     job.result ? drawScene($('scene3d'), job, url(`/v1/scenes/${job.scene_id}/preview.ply`)) : null]);
   document.body.dataset.ready = 'true';
 }
 
 main().catch((err) => {
-  $('message').textContent = `cannot show this job: ${err.message}`;
-  document.body.dataset.ready = 'error';
+  $('message').textContent = err instanceof KeyRequired ? 'this API needs an API key (enter it above)'
+    : `cannot show this job: ${err.message}`;
+  document.body.dataset.ready = err instanceof KeyRequired ? 'key' : 'error';
 });

@@ -1,5 +1,5 @@
 // The jobs page: the newest 100 jobs, refreshed every 2 s while any is active.
-import { el, getJSON } from './api.js';
+import { KeyRequired, el, getJSON } from './api.js';
 
 const body = document.querySelector('#jobs tbody');
 
@@ -23,4 +23,7 @@ async function refresh() {
   setTimeout(refresh, active ? 2000 : 10000);
 }
 
-refresh().catch((err) => { document.getElementById('updated').textContent = `cannot list jobs: ${err.message}`; });
+refresh().catch((err) => {
+  document.getElementById('updated').textContent = err instanceof KeyRequired ? 'this API needs an API key'
+    : `cannot list jobs: ${err.message}`;
+});

@@ -3,7 +3,7 @@
 import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { PLYLoader } from 'three/addons/loaders/PLYLoader.js';
-import { url } from './api.js';
+import { authHeaders, url } from './api.js';
 
 const TARGET_TINT = new THREE.Color(0xff3da5);
 
@@ -24,7 +24,7 @@ export async function drawScene(container, job, sceneCloudUrl) {
   container.append(renderer.domElement);
   const scene = new THREE.Scene();
   scene.background = new THREE.Color(0x111111);
-  const loader = new PLYLoader();
+  const loader = new PLYLoader().setRequestHeader(authHeaders());
   const [sceneCloud, target] = await Promise.all([
     loader.loadAsync(sceneCloudUrl), loader.loadAsync(url(job.links.exports['target.ply'])),
   ]);
