@@ -13,6 +13,8 @@ from typing import Any
 
 import pytest
 
+from tests.deploy.secret_mounts import check_service
+
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"
 
@@ -149,20 +151,9 @@ def secret_files(service: dict[str, Any]) -> dict[str, str]:
 
 
 def assert_secrets_mounted(services: dict[str, Any], holders: set[str]) -> None:
-    """Each holder mounts the token where TAB_SERVICE_TOKEN_FILE points; only the agent API gets the keys."""
     for name, service in services.items():
-        env, files = service.get("environment", {}), secret_files(service)
-        assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(env), f"{name}: a secret in its environment"
-        if name not in holders:
-            assert not files and "TAB_SERVICE_TOKEN_FILE" not in env, f"{name} needs no secret"
-            continue
-        assert "service_token" in files, f"{name} does not mount the service token"
-        assert env.get("TAB_SERVICE_TOKEN_FILE") == files["service_token"], name
-        assert files["service_token"].startswith("/run/secrets/"), name
-        if name == "agent-api":
-            assert env.get("TAB_AGENT_API_KEYS_FILE") == files["api_keys"]
-        else:
-            assert "api_keys" not in files and "TAB_AGENT_API_KEYS_FILE" not in env, f"{name} sees the API keys"
+        check_service(name, service.get("environment", {}), secret_files(service), holder=name in holders,
+                      keys="api_keys")
 
 
 @pytest.mark.parametrize("profile", ["sim", "gpu"])

@@ -21,6 +21,7 @@ from redis.asyncio import Redis
 from saq.queue.redis import RedisQueue
 
 from tab_agent.config import Settings
+from tests.deploy.secret_mounts import SECRET_ENV, check_service
 
 REPO = Path(__file__).resolve().parents[2]
 K8S = REPO / "deploy" / "k8s"
@@ -214,18 +215,9 @@ def assert_secrets_mounted(docs: list[dict[str, Any]]) -> None:
     for doc in docs:
         if doc["kind"] not in (*WORKLOADS, "Job", "CronJob"):
             continue
-        name, files = doc["metadata"]["name"], secret_files(doc)
+        name = doc["metadata"]["name"]
         env = {e["name"]: e.get("value") for e in pod_spec(doc)["containers"][0].get("env", [])}
-        assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(env), f"{name}: a secret in its environment"
-        if name not in TOKEN_HOLDERS:
-            assert not files and "TAB_SERVICE_TOKEN_FILE" not in env, f"{name} needs no secret"
-            continue
-        assert "service_token" in files, f"{name} does not mount the service token"
-        assert env.get("TAB_SERVICE_TOKEN_FILE") == files["service_token"], name
-        if name == "agent-api":
-            assert env.get("TAB_AGENT_API_KEYS_FILE") == files["api_keys.json"]
-        else:
-            assert "api_keys.json" not in files and "TAB_AGENT_API_KEYS_FILE" not in env, f"{name} sees the keys"
+        check_service(name, env, secret_files(doc), holder=name in TOKEN_HOLDERS, keys="api_keys.json")
 
 
 def test_every_tab_deployment_mounts_the_secret_its_file_variables_name(
@@ -235,7 +227,7 @@ def test_every_tab_deployment_mounts_the_secret_its_file_variables_name(
     assert_secrets_mounted(docs)
     assert set(by_kind(docs, "Deployment")) >= TOKEN_HOLDERS
     assert not by_kind(docs, "Secret"), "secrets are created by the operator, never committed"
-    assert not {"TAB_SERVICE_TOKEN", "TAB_AGENT_API_KEYS"} & set(config_env(docs))
+    assert not SECRET_ENV & set(config_env(docs))
     # The check fails on a Deployment that lost its mount (what the manifests did before).
     broken = copy.deepcopy(docs)
     (container,) = pod_spec(by_kind(broken, "Deployment")["geometry"])["containers"]
