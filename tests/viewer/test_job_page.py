@@ -92,6 +92,8 @@ def _open(driver: object, stack: DemoStack, path: str) -> str:
     if stack.api_key is None:
         return ready
     assert ready == "key", "a secure-mode API must make the page ask for a key"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    driver.save_screenshot(str(SHOTS / "job_page_key.png"))  # type: ignore[attr-defined]
     refused = _console_errors(driver)
     assert refused and all("401" in e for e in refused), refused
     _enter_key(driver, stack.api_key)

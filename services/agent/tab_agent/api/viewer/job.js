@@ -76,11 +76,17 @@ function showResult(job) {
     i ? ' · ' : '', downloadLink(href, names[name] ?? name, `${job.job_id}_${name}`)]));
 }
 
+// One picture that fails to load is noted under it; the rest of the page still draws.
 async function showPictures(job) {
   const views = [['marks_view', 'marks-view'], ['reference_view', 'reference-view'], ['box_views', 'box-views']];
   await Promise.all(views.map(async ([key, id]) => {
     const href = job.links.result_artifacts[key];
-    if (href) $(id).prepend(await picture(href, key));
+    if (!href) return;
+    try {
+      $(id).prepend(await picture(href, key));
+    } catch (err) {
+      $(id).append(el('p', { class: 'muted' }, `picture not loaded: ${err.message}`));
+    }
   }));
 }
 
