@@ -21,6 +21,7 @@ from tab_agent.readiness import ADVISORY, READINESS
 from tab_agent.worker.app import make_store
 from tab_common.app import build_app
 from tab_common.auth import ApiKeyRing, get_tenant
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneRegisterRequest
 
 log = logging.getLogger(__name__)
@@ -65,7 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app = build_app(
         service="agent", version=__version__, routers=ROUTERS, lifespan=lifespan, readiness=READINESS,
         advisory=ADVISORY, on_scrape=scrape, state={"settings": settings, "keyring": keyring}, settings=settings,
-        guard=get_tenant, uploads={"/v1/scenes": (settings.max_upload_mb << 20) + (1 << 20)},
+        guard=get_tenant, uploads={f"{API_PREFIX}/scenes": (settings.max_upload_mb << 20) + (1 << 20)},
         extra_schemas=[SceneRegisterRequest], unavailable=[RedisError],
     )
     # Without a key: a browser must load the viewer before it can ask its user for one.

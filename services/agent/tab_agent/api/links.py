@@ -6,6 +6,7 @@ Kept apart from the routes so every answer about a job (POST /v1/ground, GET, li
 from __future__ import annotations
 
 from tab_schemas.agent import ACTIVE_STATUSES, GroundAccepted, JobLinks, JobPublic, JobStatus
+from tab_schemas.endpoints import API_PREFIX
 
 #: Seconds a client should wait before polling an active job again (`Retry-After`).
 POLL_AFTER_S = 1
@@ -14,7 +15,7 @@ EXPORTS = ("target.ply", "box.ply", "scanrefer.json")
 
 
 def job_url(job_id: str) -> str:
-    return f"/v1/jobs/{job_id}"
+    return f"{API_PREFIX}/jobs/{job_id}"
 
 
 def job_links(job: JobPublic) -> JobLinks:

@@ -21,8 +21,10 @@ from tenacity import AsyncRetrying, RetryCallState, retry_if_exception, wait_exp
 from tab_agent.clients.replicas import Replica, ReplicaSet
 from tab_agent.pipeline.context import CallHook, CallRecord, ToolCallError
 from tab_common.logging import JOB_ID_HEADER
+from tab_schemas.endpoints import ENDPOINTS, Endpoint, Method
 
 T = TypeVar("T", bound=BaseModel)
+R = TypeVar("R", bound=BaseModel)
 
 
 AuthHeaders = Callable[[str | None], dict[str, str]]
@@ -69,6 +71,8 @@ class ServiceClient:
         self.attempts = attempts
         self.auth = auth
         self.busy_wait_s = busy_wait_s
+        #: The declared endpoints of this service by path: their method is the one the call uses.
+        self.endpoints = {e.path: e for e in ENDPOINTS if e.service == name}
 
     def _stop(self) -> Callable[[RetryCallState], bool]:
         """Stop after `attempts` failures that were not 429, or once 429s have been waited on for `busy_wait_s`."""
@@ -82,6 +86,16 @@ class ServiceClient:
             return failures >= self.attempts
 
         return stop
+
+    async def send(
+        self, endpoint: Endpoint[R, T], body: R, *, idempotent: bool = True, job_id: str | None = None,
+        on_call: CallHook | None = None,
+    ) -> T:
+        """Call a declared endpoint of this service: its path, method and response model from the declaration."""
+        if endpoint.service != self.name:
+            raise ValueError(f"{endpoint.kind} is not an endpoint of {self.name}")
+        return await self.call(endpoint.path, body, endpoint.response, idempotent=idempotent, job_id=job_id,
+                               on_call=on_call)
 
     async def call(
         self,
@@ -117,7 +131,7 @@ class ServiceClient:
                     try:
                         if wait > 0:
                             await asyncio.sleep(min(wait, self.replicas.backoff_max_s))
-                        result = await self._send(replica, path, payload, headers, response)
+                        result = await self._send(replica, self._method(path), path, payload, headers, response)
                     finally:
                         self.replicas.release(replica)
         except ToolCallError as err:
@@ -126,9 +140,15 @@ class ServiceClient:
         self._record(on_call, path, True, 200, tries, started, result)
         return result
 
-    async def _send(self, replica: Replica, path: str, payload: bytes, headers: dict[str, str], model: type[T]) -> T:
+    def _method(self, path: str) -> Method:
+        """The declared method of `path` (POST, the tools' verb, for a path this service does not declare)."""
+        endpoint = self.endpoints.get(path)
+        return endpoint.method if endpoint is not None else "POST"
+
+    async def _send(self, replica: Replica, method: Method, path: str, payload: bytes, headers: dict[str, str],
+                    model: type[T]) -> T:
         try:
-            answer = await self.http.post(replica.url + path, content=payload, headers=headers)
+            answer = await self.http.request(method, replica.url + path, content=payload, headers=headers)
         except httpx.ConnectError as exc:
             self.replicas.mark_failed(replica)
             raise ToolCallError(self.name, path, None, "unreachable", str(exc) or type(exc).__name__) from exc

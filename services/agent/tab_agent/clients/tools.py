@@ -12,8 +12,10 @@ from tab_agent.clients.replicas import ReplicaSet, system_resolver
 from tab_agent.config import Settings
 from tab_common.auth import ServiceTokens
 from tab_common.grants import GRANT_HEADER, grant_keys, issue_grant
+from tab_schemas.endpoints import Endpoint
 
 T = TypeVar("T", bound=BaseModel)
+R = TypeVar("R", bound=BaseModel)
 
 
 class ToolClientPool:
@@ -71,6 +73,13 @@ class BoundServiceClient:
                    on_call: CallHook | None = None) -> T:
         return await self._client.call(
             path, body, response, idempotent=idempotent, job_id=self._job_id, on_call=on_call or self._on_call
+        )
+
+    async def send(self, endpoint: Endpoint[R, T], body: R, *, idempotent: bool = True,
+                   on_call: CallHook | None = None) -> T:
+        """Call a declared endpoint (`tab_schemas.endpoints`) of this service for this job."""
+        return await self._client.send(
+            endpoint, body, idempotent=idempotent, job_id=self._job_id, on_call=on_call or self._on_call
         )
 
 

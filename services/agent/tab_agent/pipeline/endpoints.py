@@ -1,19 +1,22 @@
-"""Paths of the tool-service endpoints the pipeline calls, one place so a renamed route is a one-line change."""
+"""Paths of the tool-service endpoints the pipeline calls, read from their one declaration (`tab_schemas.endpoints`,
+where the services' routers and the contract tests read them too)."""
 
-VISION_SEGMENT = "/v1/segment"
-VISION_SEGMENT_POINTS = "/v1/segment-points"
-VISION_DETECT = "/v1/detect"
-VISION_MARKS = "/v1/marks"
-GEOMETRY_RECONSTRUCT = "/v1/reconstruct"
-GEOMETRY_CENTROID = "/v1/centroid-complete"
-GEOMETRY_BBOX = "/v1/bbox"
-GEOMETRY_PROJECT = "/v1/project"
-VLM_PARSE = "/v1/parse-query"
-VLM_SCENE_FILTER = "/v1/scene-filter"
-VLM_SCORE = "/v1/score"
-VLM_VERIFY_TRACK = "/v1/verify-track"
-VLM_SELECT_MARK = "/v1/select-mark"
-VLM_CHAT = "/v1/chat"
+from tab_schemas import endpoints
+
+VISION_SEGMENT = endpoints.VISION_SEGMENT.path
+VISION_SEGMENT_POINTS = endpoints.VISION_SEGMENT_POINTS.path
+VISION_DETECT = endpoints.VISION_DETECT.path
+VISION_MARKS = endpoints.VISION_MARKS.path
+GEOMETRY_RECONSTRUCT = endpoints.GEOMETRY_RECONSTRUCT.path
+GEOMETRY_CENTROID = endpoints.GEOMETRY_CENTROID_COMPLETE.path
+GEOMETRY_BBOX = endpoints.GEOMETRY_BBOX.path
+GEOMETRY_PROJECT = endpoints.GEOMETRY_PROJECT.path
+VLM_PARSE = endpoints.VLM_PARSE_QUERY.path
+VLM_SCENE_FILTER = endpoints.VLM_SCENE_FILTER.path
+VLM_SCORE = endpoints.VLM_SCORE.path
+VLM_VERIFY_TRACK = endpoints.VLM_VERIFY_TRACK.path
+VLM_SELECT_MARK = endpoints.VLM_SELECT_MARK.path
+VLM_CHAT = endpoints.VLM_CHAT.path
 
 
 __all__ = [

@@ -18,27 +18,15 @@ from typing import Literal, TypeVar
 from pydantic import BaseModel
 
 from tab_agent.pipeline.context import CallRecord, JobContext, ModelAnswer, ToolClients, ToolServiceClient
-from tab_agent.pipeline.endpoints import (
-    VISION_DETECT,
-    VISION_SEGMENT,
-    VISION_SEGMENT_POINTS,
-    VLM_CHAT,
-    VLM_PARSE,
-    VLM_SCENE_FILTER,
-    VLM_SCORE,
-    VLM_SELECT_MARK,
-    VLM_VERIFY_TRACK,
-)
+from tab_agent.pipeline.endpoints import VLM_CHAT
+from tab_schemas import endpoints
 from tab_schemas.agent import JobAccounting
 
 T = TypeVar("T", bound=BaseModel)
 Service = Literal["vision", "geometry", "vlm"]
 
 #: Calls that run a model (count towards critical-path rounds); marks rendering and geometry do not.
-_MODEL_PATHS = frozenset(
-    {VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT, VLM_PARSE, VLM_SCENE_FILTER, VLM_SCORE,
-     VLM_VERIFY_TRACK, VLM_SELECT_MARK, VLM_CHAT}
-)
+_MODEL_PATHS = frozenset(e.path for e in endpoints.ENDPOINTS if e.runs_model)
 
 #: Seconds between two live reports during a stage (every tool step also reports when it ends).
 REPORT_INTERVAL_S = 0.5

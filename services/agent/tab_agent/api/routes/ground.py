@@ -13,8 +13,9 @@ from tab_agent.scenes import get_scene
 from tab_common.auth import TenantDep
 from tab_common.errors import ERROR_RESPONSES
 from tab_schemas.agent import GroundAccepted, GroundRequest
+from tab_schemas.endpoints import API_PREFIX
 
-router = APIRouter(prefix="/v1", tags=["ground"], responses=ERROR_RESPONSES)
+router = APIRouter(prefix=API_PREFIX, tags=["ground"], responses=ERROR_RESPONSES)
 
 IdempotencyKey = Annotated[
     str | None,

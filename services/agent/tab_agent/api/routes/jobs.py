@@ -19,8 +19,9 @@ from tab_agent.jobs.store import JobNotFound, JobStore
 from tab_common.auth import TenantDep
 from tab_common.errors import ERROR_RESPONSES, InvalidInput, NotFound
 from tab_schemas.agent import JobArtifactList, JobList, JobPublic, JobStatus
+from tab_schemas.endpoints import API_PREFIX
 
-router = APIRouter(prefix="/v1/jobs", tags=["jobs"], responses=ERROR_RESPONSES)
+router = APIRouter(prefix=f"{API_PREFIX}/jobs", tags=["jobs"], responses=ERROR_RESPONSES)
 
 JobId = Annotated[str, Path(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
 LastEventId = Annotated[str | None, Header(alias="Last-Event-ID", pattern=r"^\d+-\d+$")]

@@ -19,9 +19,10 @@ from tab_agent.api.deps import DataRootDep, SettingsDep
 from tab_common.auth import Tenant, TenantDep
 from tab_common.errors import ERROR_RESPONSES, InvalidInput, ServiceError
 from tab_schemas.common import SceneId
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneList, ScenePublic, SceneRegisterRequest
 
-router = APIRouter(prefix="/v1/scenes", tags=["scenes"], responses=ERROR_RESPONSES)
+router = APIRouter(prefix=f"{API_PREFIX}/scenes", tags=["scenes"], responses=ERROR_RESPONSES)
 
 SceneIdPath = Annotated[str, Path(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
 _SCENE_ID: TypeAdapter[str] = TypeAdapter(SceneId)

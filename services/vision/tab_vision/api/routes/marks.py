@@ -5,13 +5,15 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 
 from tab_common.grants import check_request_output
+from tab_common.routes import declared_route
+from tab_schemas.endpoints import VISION_BACKENDS, VISION_MARKS
 from tab_schemas.vision import BackendList, MarksRequest, MarksResponse
 from tab_vision.api.deps import get_service, run_limited
 
-router = APIRouter(prefix="/v1", tags=["vision"])
+router = APIRouter(tags=["vision"])
 
 
-@router.post("/marks", response_model=MarksResponse)
+@declared_route(router, VISION_MARKS)
 async def marks(body: MarksRequest, request: Request) -> MarksResponse:
     """Render the Set-of-Marks image (or style 'target': only the chosen box) as a PNG artifact."""
     if body.out is not None:
@@ -20,7 +22,7 @@ async def marks(body: MarksRequest, request: Request) -> MarksResponse:
     return await run_limited(request, lambda: service.marks(body))
 
 
-@router.get("/backends", response_model=BackendList)
+@declared_route(router, VISION_BACKENDS)
 async def backends(request: Request) -> BackendList:
     """Loaded backends per kind, their model, device, dtype and readiness, and the defaults."""
     return get_service(request).registry.info()

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
+from tab_common.routes import declared_route
+from tab_schemas.endpoints import VISION_DETECT, VISION_SEGMENT, VISION_SEGMENT_POINTS
 from tab_schemas.vision import (
     DetectRequest,
     DetectResponse,
@@ -14,24 +16,24 @@ from tab_schemas.vision import (
 )
 from tab_vision.api.deps import get_service, run_limited
 
-router = APIRouter(prefix="/v1", tags=["vision"])
+router = APIRouter(tags=["vision"])
 
 
-@router.post("/segment", response_model=SegmentResponse)
+@declared_route(router, VISION_SEGMENT)
 async def segment(body: SegmentRequest, request: Request) -> SegmentResponse:
     """Every instance of a text prompt in each frame (masks as PNG artifacts unless presence_only)."""
     service = get_service(request)
     return await run_limited(request, lambda: service.segment(body))
 
 
-@router.post("/segment-points", response_model=SegmentPointsResponse)
+@declared_route(router, VISION_SEGMENT_POINTS)
 async def segment_points(body: SegmentPointsRequest, request: Request) -> SegmentPointsResponse:
     """One mask per point/box prompt."""
     service = get_service(request)
     return await run_limited(request, lambda: service.segment_points(body))
 
 
-@router.post("/detect", response_model=DetectResponse)
+@declared_route(router, VISION_DETECT)
 async def detect(body: DetectRequest, request: Request) -> DetectResponse:
     """Open-vocabulary boxes of a text prompt in each frame."""
     service = get_service(request)
