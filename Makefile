@@ -8,7 +8,7 @@ PACKAGES := shared/schemas shared/common shared/scenes services/geometry service
 PYPROJECTS := $(addsuffix /pyproject.toml,$(PACKAGES))
 export TAB_DATA_DIR ?= $(CURDIR)/var/data
 
-.PHONY: venv lock browser test image-check lint demo up down status bench bench-all bench-sim bench-geometry bench-vision bench-vlm eval score ablation tables compose-check secrets clean check-models gpu-check snap-eval bench-load chaos eval-real
+.PHONY: venv lock browser test typecheck image-check lint demo up down status bench bench-all bench-sim bench-geometry bench-vision bench-vlm eval score ablation tables compose-check secrets clean check-models gpu-check snap-eval bench-load chaos eval-real
 
 venv: $(STAMP)
 
@@ -37,9 +37,13 @@ browser:
 	    echo "could not install chromium: the viewer test will skip"; \
 	  else echo "chromium not installed and not root: the viewer test will skip (apt-get install chromium chromium-driver)"; fi; }
 
-test: $(STAMP) browser
+test: $(STAMP) browser typecheck
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# mypy, strict, on what pyproject.toml's [tool.mypy] lists (the shared packages and the pure algorithm modules)
+typecheck: $(STAMP)
+	$(BIN)/mypy
 
 # every image's offline start test, the vision image (torch, transformers) included
 image-check: $(STAMP)

@@ -27,7 +27,7 @@ import torch
 from PIL import Image
 
 from tab_common.resources import peak_memory_mib
-from tab_sim.checkpoints import save_qwen_vl, save_vision_checkpoints
+from tab_sim.checkpoints import QwenFamily, save_qwen_vl, save_vision_checkpoints
 from tab_vision.backends.base import PointQuery
 from tab_vision.backends.hf import MODEL_BACKENDS
 from tab_vision.backends.loader import Placement, resolve_placement
@@ -101,8 +101,9 @@ def _jpeg(seed: int) -> ImagePart:
 
 def _vlm(root: Path, placement: Placement, on_gpu: bool) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for family in ("qwen2_5_vl", "qwen3_vl"):
-        folder = save_qwen_vl(root / family, family, answer_yes=True)  # type: ignore[arg-type]
+    families: tuple[QwenFamily, ...] = ("qwen2_5_vl", "qwen3_vl")
+    for family in families:
+        folder = save_qwen_vl(root / family, family, answer_yes=True)
         settings = VLMSettings(backend="transformers", model=str(folder), device=placement.device_name,
                                dtype=placement.dtype_name)
         backend = TransformersBackend.load(settings)

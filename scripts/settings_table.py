@@ -32,7 +32,7 @@ def _env_name(cls: type[BaseSettings], name: str, field: FieldInfo) -> str:
 
 
 def _default(field: FieldInfo) -> str:
-    value = field.default_factory() if field.default_factory is not None else field.default  # type: ignore[call-arg]
+    value = field.default_factory() if field.default_factory is not None else field.default  # type: ignore[call-arg]  # ours take no argument
     if isinstance(value, list | tuple):
         value = ",".join(str(v) for v in value)
     text = "" if value is None else str(value)

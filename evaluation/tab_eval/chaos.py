@@ -211,7 +211,12 @@ def _swap(cs: ChaosStack, changes: dict[str, dict[str, str]]) -> Callable[[], No
     """Restart services with changed settings; the returned undo restarts them with their own again."""
     for name, env in changes.items():
         cs.stack.restart(name, env)
-    return lambda: [cs.stack.restart(name) for name in changes]  # type: ignore[func-returns-value]
+
+    def undo() -> None:
+        for name in changes:
+            cs.stack.restart(name)
+
+    return undo
 
 
 #: name -> (inject before submitting?, fault). A fault returns an undo to run once the jobs have settled.

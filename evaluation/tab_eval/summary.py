@@ -143,7 +143,7 @@ def ablation_figures(records_by_config: dict[str, list[ResultRecord]]) -> dict[s
                             ("miou", ious)):
             lo, hi = metrics.bootstrap_ci(values)
             out[f"{name}_{key}"] = round(float(np.mean(values)) if values else 0.0, 4)
-            out[f"{name}_{key}_ci95"] = [round(lo, 4), round(hi, 4)]  # type: ignore[assignment]
+            out[f"{name}_{key}_ci95"] = [round(lo, 4), round(hi, 4)]  # type: ignore[assignment]  # the JSON figures hold intervals too
         for split in ("unique", "multiple"):
             sub = [v for r, v in zip(records, ious, strict=True) if (r.type_scanrefer or r.type) == split]
             out[f"{name}_{split}_n"] = len(sub)
@@ -157,7 +157,7 @@ def ablation_table(figures: dict[str, float | int]) -> Table:
     table = Table("ablation (Acc %, IoU rounded as in the paper; [95% bootstrap interval over queries])", cols)
 
     def cell(name: str, key: str) -> str:
-        lo, hi = figures[f"{name}_{key}_ci95"]  # type: ignore[misc]
+        lo, hi = figures[f"{name}_{key}_ci95"]  # type: ignore[misc]  # an interval (see ablation_figures)
         return f"{100 * float(figures[f'{name}_{key}']):.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
 
     for name, ste, mge in ABLATION_CONFIGS:

@@ -18,7 +18,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from tab_client.core import DEFAULT_URL, ApiError
-from tab_client.sync import Client
+from tab_client.sync import Client, Job
 from tab_schemas.agent import JobEvent, JobPublic, JobStatus
 
 app = typer.Typer(help="Ground sentences in 3D scans through the TAB agent API.", no_args_is_help=True)
@@ -174,7 +174,7 @@ def ground(
             raise typer.Exit(1)
 
 
-def _follow(job: Any) -> JobPublic:
+def _follow(job: Job) -> JobPublic:
     """Wait with a progress bar fed by the job's `stage` and `progress` events."""
     with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeElapsedColumn(), console=err, transient=True) as bar:
@@ -186,7 +186,7 @@ def _follow(job: Any) -> JobPublic:
             elif event.type == "status":
                 bar.update(task, description=str(event.data.get("status")))
 
-        return job.wait(on_event=update)  # type: ignore[no-any-return]
+        return job.wait(on_event=update)
 
 
 @jobs_app.command("list")

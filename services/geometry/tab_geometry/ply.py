@@ -24,7 +24,7 @@ def write_ply(path: Path, points: np.ndarray) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp.ply")
     os.close(fd)
     try:
-        if not o3d.io.write_point_cloud(tmp, cloud, write_ascii=False, compressed=False, print_progress=False):
+        if not o3d.io.write_point_cloud(Path(tmp), cloud, write_ascii=False, compressed=False, print_progress=False):
             raise OSError(f"open3d could not write {path}")
         os.replace(tmp, path)
     except BaseException:
@@ -38,7 +38,7 @@ def read_ply(path: Path) -> np.ndarray:
         raise CloudReadError(f"not a .ply file: {path.name}")
     if not _is_ply(path):
         raise CloudReadError(f"not a PLY point cloud: {path.name}")
-    cloud = o3d.io.read_point_cloud(str(path), format="ply", print_progress=False)
+    cloud = o3d.io.read_point_cloud(path, format="ply", print_progress=False)
     points = np.asarray(cloud.points, dtype=np.float64)
     if not np.isfinite(points).all():
         raise CloudReadError(f"cloud has non-finite coordinates: {path.name}")

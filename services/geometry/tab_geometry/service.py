@@ -337,7 +337,7 @@ class GeometryService:
                 FrameVisibility(
                     frame=index, visible=visible, score=round(score, 4), prompts=[_vec(p) for p in prompts],
                     mask_support=None if support is None else round(support, 4),
-                    reason=reason,  # type: ignore[arg-type]
+                    reason=reason,
                 )
             )
         selected = self._rank(geom, results, covered, opts.max_frames)

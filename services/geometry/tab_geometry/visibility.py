@@ -17,8 +17,9 @@ import numpy as np
 
 from tab_geometry.camera import check_shape, project_points, round_pixels_in_image, transform_points
 from tab_geometry.scene_geometry import CameraPair, SceneGeometry
+from tab_schemas.geometry import VisibilityReason
 
-REASONS = ("behind_camera", "out_of_view", "no_depth", "occluded", "depth_mismatch")
+REASONS: tuple[VisibilityReason, ...] = ("behind_camera", "out_of_view", "no_depth", "occluded", "depth_mismatch")
 """Anchor failure reasons, in the order that breaks ties when summarising a frame."""
 
 
@@ -178,7 +179,9 @@ def _front_depth(
     return np.minimum(z_anchor, z_near)
 
 
-def summarise(test: AnchorTest, min_fraction: float, centre_in_view: bool = True) -> tuple[bool, float, str]:
+def summarise(
+    test: AnchorTest, min_fraction: float, centre_in_view: bool = True
+) -> tuple[bool, float, VisibilityReason]:
     """(visible, score, reason) of one frame.
 
     Visible when the object's centre projects into the image (the reference's FoV test) and either the central
@@ -189,7 +192,8 @@ def summarise(test: AnchorTest, min_fraction: float, centre_in_view: bool = True
     if centre_in_view and test.passed.any() and (test.passed[0] or score >= min_fraction):
         return True, score, "visible"
     failed = test.reason[test.reason >= 0]
-    reason = REASONS[int(np.bincount(failed, minlength=len(REASONS)).argmax())] if failed.size else "out_of_view"
+    reason: VisibilityReason = (REASONS[int(np.bincount(failed, minlength=len(REASONS)).argmax())] if failed.size
+                                else "out_of_view")
     if not centre_in_view and reason != "behind_camera":
         reason = "out_of_view"
     return False, score, reason

@@ -226,7 +226,7 @@ class VisionService:
         queries = [
             PointQuery(points=[(float(u), float(v)) for u, v in p.points],
                        labels=list(p.labels) if p.labels is not None else [1] * len(p.points),
-                       box_xyxy=tuple(p.box_xyxy) if p.box_xyxy is not None else None)  # type: ignore[arg-type]
+                       box_xyxy=_box(p.box_xyxy) if p.box_xyxy is not None else None)
             for p in req.prompts
         ]
         keys = [frame_key(cache_key(backend=backend.identity, points=q.points, labels=q.labels, box=q.box_xyxy), f)
@@ -269,7 +269,7 @@ class VisionService:
             image = frame.image
         except FrameReadError as exc:
             raise InvalidInput(str(exc), code="image_unreadable") from exc
-        specs = [MarkSpec(m.id, tuple(m.box_xyxy), self._read_mask(m.mask) if m.mask else None)  # type: ignore[arg-type]
+        specs = [MarkSpec(m.id, _box(m.box_xyxy), self._read_mask(m.mask) if m.mask else None)
                  for m in req.marks]
         png = _png(np.asarray(render_marks(image, specs, req.style)))
         if req.out is not None:
@@ -286,6 +286,12 @@ class VisionService:
         if img is None:
             raise InvalidInput(f"unreadable mask {ref}", code="image_unreadable", details={"ref": ref})
         return img > 127
+
+
+def _box(xyxy: Sequence[float]) -> tuple[float, float, float, float]:
+    """A contract box (a list of four, checked by the model) as the backends' tuple."""
+    x0, y0, x1, y1 = xyxy
+    return (x0, y0, x1, y1)
 
 
 def _png(rgb: np.ndarray) -> bytes:

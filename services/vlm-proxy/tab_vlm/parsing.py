@@ -252,7 +252,7 @@ def mark_reply(text: str, context: ParseContext) -> Parsed:
             if isinstance(value, int) and not isinstance(value, bool):
                 return _mark_value(value, allowed)
             if isinstance(value, str) and re.fullmatch(r"\s*(?:ID\s*:?\s*)?-?\d+\s*", value, re.IGNORECASE):
-                return _mark_value(int(re.search(r"-?\d+", value).group()), allowed)  # type: ignore[union-attr]
+                return _mark_value(int(re.findall(r"-?\d+", value)[0]), allowed)
     found = [int(v) for v in _ID.findall(text)]
     if not found:
         return Parsed("unparseable", reason="no 'ID: <number>' found")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Awaitable, Sequence
+from collections.abc import Coroutine, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -231,7 +231,9 @@ class VLMService:
         metrics.TOKENS.labels(kind, "completion").inc(reply.completion_tokens)
         return reply
 
-    async def _batch(self, jobs: list[Awaitable[tuple[T, ModelAccounting]]]) -> tuple[list[T], ModelAccounting]:
+    async def _batch(
+        self, jobs: list[Coroutine[Any, Any, tuple[T, ModelAccounting]]]
+    ) -> tuple[list[T], ModelAccounting]:
         """Run per-frame judgments concurrently; the first failure cancels the rest and is raised as itself.
 
         The accounting sums calls, images and tokens; its latency is the batch's wall time (calls overlap).
@@ -239,7 +241,7 @@ class VLMService:
         start = time.perf_counter()
         try:
             async with asyncio.TaskGroup() as group:
-                tasks = [group.create_task(job) for job in jobs]  # type: ignore[arg-type]
+                tasks = [group.create_task(job) for job in jobs]
         except* Exception as eg:
             raise eg.exceptions[0] from None
         results = [t.result() for t in tasks]

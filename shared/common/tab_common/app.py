@@ -164,7 +164,7 @@ def _add_schemas(app: FastAPI, models: Sequence[type[BaseModel]]) -> None:
                 components.setdefault(name, definition)
         return app.openapi_schema or {}
 
-    app.openapi = openapi  # type: ignore[method-assign]
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented way to extend its schema
 
 
 

@@ -7,6 +7,7 @@ import logging
 import sys
 from contextvars import ContextVar
 from datetime import UTC, datetime
+from typing import TextIO
 
 job_id_var: ContextVar[str | None] = ContextVar("job_id", default=None)
 request_id_var: ContextVar[str | None] = ContextVar("request_id", default=None)
@@ -42,14 +43,17 @@ class JsonFormatter(logging.Formatter):
         return json.dumps(out, default=str)
 
 
+class _TabHandler(logging.StreamHandler[TextIO]):
+    """Our stderr handler, told apart from others so a second `configure_logging` replaces it."""
+
+
 def configure_logging(service: str, level: str = "INFO", json_lines: bool = True) -> None:
     """Install one stderr handler on the root logger (idempotent)."""
     root = logging.getLogger()
     for handler in list(root.handlers):
-        if getattr(handler, "_tab", False):
+        if isinstance(handler, _TabHandler):
             root.removeHandler(handler)
-    handler = logging.StreamHandler(sys.stderr)
-    handler._tab = True  # type: ignore[attr-defined]
+    handler = _TabHandler(sys.stderr)
     handler.addFilter(_ContextFilter())
     fmt = "%(asctime)s %(levelname)s %(name)s [job=%(job_id)s] %(message)s"
     handler.setFormatter(JsonFormatter() if json_lines else logging.Formatter(fmt))

@@ -116,16 +116,16 @@ def extract_archive(
         elif tarfile.is_tarfile(archive):
             with tarfile.open(archive) as tf:
                 _check(_tar_members(tf), max_bytes, max_members)
-                for info in tf.getmembers():
-                    target = dest / _safe_name(info.name)
-                    if info.isdir():
-                        target.mkdir(parents=True, exist_ok=True)
+                for member in tf.getmembers():
+                    out = dest / _safe_name(member.name)
+                    if member.isdir():
+                        out.mkdir(parents=True, exist_ok=True)
                         continue
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    src = tf.extractfile(info)
-                    if src is None:
-                        raise SceneReadError("archive_unsafe", f"cannot read member {info.name!r}")
-                    budget -= _copy(src, target, budget)
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    stream = tf.extractfile(member)
+                    if stream is None:
+                        raise SceneReadError("archive_unsafe", f"cannot read member {member.name!r}")
+                    budget -= _copy(stream, out, budget)
         else:
             raise SceneReadError("archive_invalid", "upload is neither a zip nor a tar archive")
     except SceneReadError:

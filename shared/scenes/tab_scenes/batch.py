@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
@@ -42,7 +43,7 @@ def scans_in(data_root: Path, folder: str) -> list[str]:
             if not p.name.startswith(".") and (p.is_dir() or p.suffix.lower() in CONTAINER_SUFFIXES)]
 
 
-ScanItem = SceneRegisterRequest | dict | str
+ScanItem = SceneRegisterRequest | dict[str, Any] | str
 
 
 def read_list(text: str) -> list[ScanItem]:

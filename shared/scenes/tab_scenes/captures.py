@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
@@ -107,7 +108,9 @@ def _scaled(k: Intrinsics, width: int, height: int) -> Intrinsics:
                       width=width, height=height)
 
 
-def _ns_intrinsics(entry: dict, fallback: Intrinsics | None, size: tuple[int, int] | None) -> Intrinsics | None:
+def _ns_intrinsics(
+    entry: dict[str, Any], fallback: Intrinsics | None, size: tuple[int, int] | None
+) -> Intrinsics | None:
     keys = ("fl_x", "fl_y", "cx", "cy")
     if not any(k in entry for k in keys):
         return fallback
@@ -135,7 +138,7 @@ def _depth_size(path: Path) -> tuple[int, int]:
     return depth.shape[1], depth.shape[0]
 
 
-def _ns_pose(f: dict, i: int) -> np.ndarray:
+def _ns_pose(f: dict[str, Any], i: int) -> np.ndarray:
     try:
         return np.array(f["transform_matrix"], dtype=np.float64).reshape(4, 4)
     except (KeyError, ValueError, TypeError) as exc:

@@ -55,11 +55,13 @@ def load_depth_m(path: Path, depth_scale: float) -> np.ndarray:
     elif suffix == ".npy":
         raw = _read_npy(path)
     else:
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-        if raw is None:
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
             raise DepthFormatError("depth image unreadable")
-        if raw.dtype != np.uint16:
-            raise DepthFormatError(f"depth image must be single-channel uint16, got {raw.dtype} with shape {raw.shape}")
+        if image.dtype != np.uint16:
+            raise DepthFormatError(f"depth image must be single-channel uint16, got {image.dtype} with shape "
+                                   f"{image.shape}")
+        raw = image
     if raw.ndim != 2:
         raise DepthFormatError(f"depth must be single-channel, got shape {raw.shape}")
     if raw.dtype == np.uint16:

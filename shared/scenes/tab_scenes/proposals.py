@@ -15,6 +15,7 @@ import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ class Proposal:
     box: tuple[float, float, float, float, float, float]
 
 
-def _box(entry: dict) -> tuple[float, float, float, float, float, float]:
+def _box(entry: dict[str, Any]) -> tuple[float, float, float, float, float, float]:
     if "bbox_3d" in entry:
         box = [float(v) for v in entry["bbox_3d"]]
     elif "min" in entry and "max" in entry:
@@ -60,6 +61,8 @@ def _from_json(doc: object) -> list[Proposal]:
         if not isinstance(e, dict):
             raise ValueError(f"proposal {i} is not an object")
         pid = e.get("id", e.get("bbox_id", i))
+        if pid is None:
+            raise ValueError(f"proposal {i} has a null id")
         label = e.get("label", e.get("target"))
         score = e.get("score")
         out.append(Proposal(int(pid), None if label is None else str(label),

@@ -15,6 +15,7 @@ import zipfile
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import lzfse
 import numpy as np
@@ -38,7 +39,7 @@ class R3DMeta:
     poses: np.ndarray  # (N, 4, 4) camera-to-world, OpenGL camera, y-up world
 
 
-def _int(meta: dict, key: str) -> int:
+def _int(meta: dict[str, Any], key: str) -> int:
     value = meta.get(key)
     if not isinstance(value, int) or not 0 < value <= _MAX_SIDE:
         raise SceneReadError("r3d_invalid", f"r3d metadata: '{key}' must be a positive image size", {"key": key})

@@ -12,7 +12,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 import cv2
 import numpy as np
@@ -49,7 +49,7 @@ class SensFrame:
     depth_bytes: int
 
 
-def _read(fh: BinaryIO, fmt: str) -> tuple:
+def _read(fh: BinaryIO, fmt: str) -> tuple[Any, ...]:
     size = struct.calcsize(fmt)
     data = fh.read(size)
     if len(data) != size:
@@ -82,8 +82,9 @@ def read_header(fh: BinaryIO, file_size: int) -> tuple[SensHeader, list[SensFram
         raise SceneReadError("sens_unsupported", f"colour compression {color_c} is not raw, PNG or JPEG")
     if depth_c not in (0, 1):
         raise SceneReadError("sens_unsupported", f"depth compression {depth_c} is not raw or zlib uint16")
-    header = SensHeader(name, *mats, color_c, depth_c, (cw, ch), (dw, dh), float(shift), int(num))
-    frames = []
+    header = SensHeader(name, mats[0], mats[1], mats[2], mats[3], color_c, depth_c, (cw, ch), (dw, dh), float(shift),
+                        int(num))
+    frames: list[SensFrame] = []
     for _ in range(num):
         pose = _matrix(fh)
         _ts_color, _ts_depth, n_color, n_depth = _read(fh, "<QQQQ")

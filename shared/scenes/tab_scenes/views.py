@@ -108,7 +108,7 @@ def frame_views(scene: SceneModel, frame: FrameRecord, gt: GroundTruth, instance
     n = max(len(gt.objects), int(labels.max(initial=0))) + 1
     counts = np.bincount(labels.ravel(), minlength=n)
     by_id = {o.id: o for o in gt.objects}
-    shown = [by_id[i - 1] for i in np.nonzero(counts >= min_pixels)[0] if i > 0 and (i - 1) in by_id]
+    shown = [by_id[i - 1] for i in map(int, np.nonzero(counts >= min_pixels)[0]) if i > 0 and (i - 1) in by_id]
     if not shown:
         return {}
     K = colour_intrinsics(scene, frame)

@@ -22,8 +22,8 @@ API_PREFIX = f"/{API_VERSION}"
 Service = Literal["vision", "geometry", "vlm"]
 Method = Literal["GET", "POST"]
 
-RequestT = TypeVar("RequestT", bound=BaseModel)
-ResponseT = TypeVar("ResponseT", bound=BaseModel)
+RequestT = TypeVar("RequestT", bound=BaseModel, covariant=True)
+ResponseT = TypeVar("ResponseT", bound=BaseModel, covariant=True)
 
 
 @dataclass(frozen=True)

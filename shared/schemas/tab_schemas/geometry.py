@@ -15,6 +15,8 @@ from tab_schemas.common import ArtifactRef, Pixel, SceneId, StrictModel, Vec3
 
 FrameIndex = Annotated[int, Field(ge=0)]
 BuildStatus = Literal["ok", "empty"]
+#: Why a frame does or does not see an object (`FrameVisibility.reason`).
+VisibilityReason = Literal["visible", "out_of_view", "behind_camera", "no_depth", "occluded", "depth_mismatch"]
 
 
 class MaskedFrame(StrictModel):
@@ -181,7 +183,7 @@ class FrameVisibility(StrictModel):
         description="Fraction of the passed anchors that fall on the frame's given mask (within "
         "`MASK_SUPPORT_RADIUS_PX`); None when no mask was given for the frame or no anchor passed.",
     )
-    reason: Literal["visible", "out_of_view", "behind_camera", "no_depth", "occluded", "depth_mismatch"] = Field(
+    reason: VisibilityReason = Field(
         description="'occluded': the sensor sees a surface > epsilon before the object's front; 'depth_mismatch': it "
         "sees > epsilon beyond the anchor (the object is not where the cloud says)."
     )
@@ -263,4 +265,5 @@ __all__ = [
     "ReconstructResponse",
     "ReconstructStats",
     "VisibilityOptions",
+    "VisibilityReason",
 ]

@@ -7,7 +7,7 @@ import json
 import random
 from typing import Any
 
-from tab_sim.vlm.config import SimVLMSettings
+from tab_sim.vlm.config import GarbleStyle, SimVLMSettings
 from tab_sim.vlm.judge import Answer
 
 GARBAGE = (
@@ -38,9 +38,10 @@ def apply_faults(answer: Answer, settings: SimVLMSettings, rng: random.Random) -
     text = answer.render()
     if garble >= settings.unparseable_rate:
         return text
-    chosen = settings.unparseable_style
+    chosen: GarbleStyle = settings.unparseable_style
+    styles: tuple[GarbleStyle, ...] = ("garbage", "fenced", "prose")
     if chosen == "mixed":
-        chosen = ("garbage", "fenced", "prose")[int(style * 3)]  # type: ignore[assignment]
+        chosen = styles[int(style * 3)]
     if chosen == "garbage":
         return GARBAGE[int(pick * len(GARBAGE))]
     if chosen == "fenced":

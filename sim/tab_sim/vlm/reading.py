@@ -18,7 +18,7 @@ import numpy as np
 
 SimKind = Literal["parse_query", "scene_filter", "score", "verify_track", "select_mark", "planner"]
 
-MARKERS: dict[str, str] = {
+MARKERS: dict[SimKind, str] = {
     "parse_query": "You are working on a 3D visual grounding task.",
     "scene_filter": "You are a strict visual verification assistant.",
     "score": "You are a visual filtering assistant.",
@@ -48,7 +48,7 @@ def _kind_after_first_image(messages: list[dict[str, Any]]) -> SimKind:
             text = str(parts[1].get("text", ""))
             for k, marker in MARKERS.items():
                 if text.startswith(marker):
-                    return k  # type: ignore[return-value]
+                    return k
     raise UnreadableRequest("a shared-prefix request must name its judgment right after the image")
 
 
@@ -105,7 +105,7 @@ def _floats(text: str) -> list[float]:
 def read_request(messages: list[dict[str, Any]]) -> ReadRequest:
     """Classify by the system prompt and collect images (in order) with the box named before each."""
     system = " ".join(m["content"] for m in messages if m.get("role") == "system" and isinstance(m["content"], str))
-    kind: SimKind = next((k for k, marker in MARKERS.items() if marker in system), "planner")  # type: ignore[assignment]
+    kind: SimKind = next((k for k, marker in MARKERS.items() if marker in system), "planner")
     if kind == "planner" and system.startswith(SHARED_SYSTEM_MARKER):
         kind = _kind_after_first_image(messages)
     texts: list[str] = []
