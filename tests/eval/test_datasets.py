@@ -1,4 +1,5 @@
-"""Query-set and GT loaders on the real 250-query subsets: the split counts the reference notes recomputed."""
+"""Query-set and GT loaders on the real 250-query subsets: the split counts recomputed from the
+authors' result files (docs/reference-code.md#evaluation)."""
 
 from __future__ import annotations
 

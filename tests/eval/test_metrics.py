@@ -59,7 +59,7 @@ def test_iou_equals_scanrefer_corner_iou_on_random_boxes() -> None:
 
 
 def test_rounding_is_half_up_on_the_decimal_string() -> None:
-    # the three raw IoUs the reference notes say rounding lifts to 0.50
+    # the three raw IoUs that rounding lifts to 0.50 (docs/reference-code.md#evaluation)
     assert [metrics.round_iou(v) for v in (0.4959, 0.498, 0.498)] == [0.5, 0.5, 0.5]
     assert metrics.round_iou(0.495) == 0.5  # Decimal(str(.)) keeps the written 5: half up
     assert metrics.round_iou(0.4949) == 0.49

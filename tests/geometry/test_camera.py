@@ -42,7 +42,7 @@ def test_bad_shapes_raise_shape_error() -> None:
 
 
 def test_scannet_registration_matches_the_reference_mapping() -> None:
-    """ScanNet colour = 2.025 x depth + (0.76, -1.24) px (reference notes, section 2.2)."""
+    """ScanNet colour = 2.025 x depth + (0.76, -1.24) px (docs/reference-code.md#geometry-chain)."""
     K_c = np.array([[1170.188, 0, 647.75], [0, 1170.188, 483.75], [0, 0, 1]])
     uv = registered_color_pixels(K, K_c, 640, 480)
     np.testing.assert_allclose(uv[0, 0], [0.0 * 2.025 + 0.76, -1.24], atol=0.02)

@@ -52,7 +52,7 @@ def spill_ious(
 
 
 def test_spilled_oracle_masks_reach_mean_iou_065_none_below_05(spill_ious: dict[int, float]) -> None:
-    """The reference chain gives 0.33-0.70 here (reference notes, 4.3)."""
+    """The reference chain gives 0.33-0.70 here (docs/reference-code.md#fusion-check)."""
     assert np.mean(list(spill_ious.values())) >= 0.65, spill_ious
     assert min(spill_ious.values()) >= 0.5, spill_ious
 

@@ -66,8 +66,8 @@ def test_registration_keeps_the_proposals_reference(data_root: Path, small_scan:
 
 @pytest.mark.shared_data
 def test_real_proposal_files_snap_gt_boxes_to_their_objects(shared_data: Path) -> None:
-    """The real files parse; SPAZER's Nr3D table holds GT boxes (reference notes 3.2), so a GT box snaps to
-    its own id there; Mask3D-style and Transcrib3D predictions snap the ottoman to an ottoman-sized box."""
+    """The real files parse; SPAZER's Nr3D table holds GT boxes (docs/reference-code.md#evaluation), so a GT box
+    snaps to its own id there; Mask3D-style and Transcrib3D predictions snap the ottoman to an ottoman-sized box."""
     folder = shared_data / "scannet-gt" / REAL
     objects = json.loads((folder / "objects_gt_aabb.json").read_text())["objects"]
     gt = {o["id"]: [*o["center"], *o["size"]] for o in objects}

@@ -125,5 +125,5 @@ async def proxy_over_socket(data_root: Path, url: str, **proxy: Any) -> AsyncIte
 
 @pytest.fixture(scope="session")
 def scene_root(request: pytest.FixtureRequest) -> Path:
-    """A data root with registered synthetic scenes and their ground truth (engineer A's `synthetic_root`)."""
+    """A data root with registered synthetic scenes and their ground truth (`tests.utils.synthetic_root`)."""
     return Path(request.getfixturevalue("synthetic_root"))

@@ -1,6 +1,6 @@
 """Scene registration behind /v1/scenes: from a folder under the data root or from an uploaded archive.
 
-Reading and validation are engineer A's `tab_scenes`; this module maps its `SceneReadError` codes onto HTTP
+Reading and validation live in `tab_scenes`; this module maps its `SceneReadError` codes onto HTTP
 statuses and builds the public view of a registered scene.
 """
 

@@ -1,6 +1,7 @@
 """Oracle masks from ground-truth boxes: what a perfect segmenter would return, optionally with boundary spill.
 
-Used by the benchmark and the real-scan tests (the reference notes' `oracle_recon.py` protocol, section 4.3).
+Used by the benchmark and the real-scan tests (the authors' `oracle_recon.py`
+protocol, docs/reference-code.md#fusion-check).
 """
 
 from __future__ import annotations

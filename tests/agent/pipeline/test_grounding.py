@@ -206,9 +206,10 @@ async def test_result_artifacts_and_accounting(scenes: Scenes) -> None:
 
 
 async def test_call_budget_rules_hold_and_the_authors_schedule_is_sequential(scenes: Scenes) -> None:
-    # The rules behind the 300-frame budget (<= 80 VLM calls, <= 330 segmented frame-prompt pairs; the
-    # bench reports the measured worst job): each frame text-segmented once per prompt, at most
-    # MGE_MAX_POINT_PROMPTS point-prompted frames, a capped fine filter, STE verifications within budget + windows.
+    # The rules behind our 300-frame budget (docs/reference-code.md#our-budget: <= 80 VLM calls, <= 330 segmented
+    # frame-prompt pairs; the bench reports the measured worst job): each frame text-segmented once per prompt, at
+    # most MGE_MAX_POINT_PROMPTS point-prompted frames, a capped fine filter, STE verifications within budget +
+    # windows.
     q = next(q for q in scenes.queries["synthA"] if not q.unique)
     n = len(load_scene(scenes.root, "synthA").frames)
     async with service_stack(scenes.root) as clients:
