@@ -31,6 +31,7 @@ import httpx
 
 from tab_eval.stack import REPO, devstack_module
 from tab_eval.synthetic import SceneSpec, ensure_scene
+from tab_schemas.endpoints import API_PREFIX
 
 log = logging.getLogger(__name__)
 
@@ -126,8 +127,8 @@ def chaos_stack(root: Path, tool_timeout_s: float = 20.0, env: dict[str, str] | 
     try:
         stack.start(timeout_s=180)
         client = Observed(stack.urls["agent"], key)
-        client.request("DELETE", f"/v1/scenes/{SCENE.scene_id}")
-        answer = client.request("POST", "/v1/scenes", json={"path": f"scenes/{SCENE.scene_id}"})
+        client.request("DELETE", f"{API_PREFIX}/scenes/{SCENE.scene_id}")
+        answer = client.request("POST", f"{API_PREFIX}/scenes", json={"path": f"scenes/{SCENE.scene_id}"})
         if answer is None or answer.status_code != 201:
             raise RuntimeError(f"registering the chaos scene failed: {answer and answer.text[:300]}")
         yield ChaosStack(stack, client, vision2, _queries(data_root))
@@ -142,7 +143,7 @@ def submit(cs: ChaosStack, n: int) -> list[str]:
     ids = []
     for i in range(n):
         body = {"scene_id": SCENE.scene_id, "query": cs.queries[i % len(cs.queries)], "options": {"seed": i}}
-        answer = cs.client.request("POST", "/v1/ground", json=body)
+        answer = cs.client.request("POST", f"{API_PREFIX}/ground", json=body)
         if answer is None or answer.status_code != 202:
             raise RuntimeError(f"submit failed: {answer and answer.status_code} {answer and answer.text[:200]}")
         ids.append(answer.json()["job_id"])
@@ -151,7 +152,7 @@ def submit(cs: ChaosStack, n: int) -> list[str]:
 
 def _status(cs: ChaosStack, job_id: str) -> dict[str, Any] | None:
     """The job's JSON; {} while the agent answers 503 or cannot be reached; None when it answers 404 (lost)."""
-    answer = cs.client.request("GET", f"/v1/jobs/{job_id}")
+    answer = cs.client.request("GET", f"{API_PREFIX}/jobs/{job_id}")
     if answer is None or answer.status_code >= 500:
         return {}
     return None if answer.status_code == 404 else dict(answer.json())
@@ -197,7 +198,7 @@ def _restart_after(cs: ChaosStack, name: str, sig: signal.Signals, pause_s: floa
     cs.stack.signal(name, sig)
     end = time.monotonic() + pause_s
     while time.monotonic() < end:
-        cs.client.request("GET", "/v1/jobs")
+        cs.client.request("GET", f"{API_PREFIX}/jobs")
         time.sleep(0.2)
     cs.stack.restart(name)
 

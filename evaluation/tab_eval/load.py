@@ -25,6 +25,7 @@ from httpx_sse import aconnect_sse
 
 from tab_eval.chaos import DEFAULT_ROOT, SCENE, TERMINAL, chaos_stack
 from tab_schemas.agent import JobPublic
+from tab_schemas.endpoints import API_PREFIX
 
 log = logging.getLogger(__name__)
 
@@ -40,7 +41,7 @@ class Counter:
 
 async def _post(client: httpx.AsyncClient, body: dict[str, Any]) -> str | None:
     for _ in range(20):
-        answer = await client.post("/v1/ground", json=body)
+        answer = await client.post(f"{API_PREFIX}/ground", json=body)
         if answer.status_code == 202:
             return str(answer.json()["job_id"])
         if answer.status_code not in (429, 503):
@@ -54,7 +55,7 @@ async def _follow(client: httpx.AsyncClient, job_id: str, deadline: float) -> bo
     """True once the job's stream delivered its terminal status event."""
     try:
         async with asyncio.timeout(max(1.0, deadline - time.monotonic())):
-            async with aconnect_sse(client, "GET", f"/v1/jobs/{job_id}/events") as source:
+            async with aconnect_sse(client, "GET", f"{API_PREFIX}/jobs/{job_id}/events") as source:
                 async for event in source.aiter_sse():
                     if event.event == "status" and json.loads(event.data)["data"].get("terminal"):
                         return True
@@ -65,7 +66,7 @@ async def _follow(client: httpx.AsyncClient, job_id: str, deadline: float) -> bo
 
 async def _final(client: httpx.AsyncClient, job_id: str, deadline: float) -> JobPublic | None:
     while time.monotonic() < deadline:
-        answer = await client.get(f"/v1/jobs/{job_id}")
+        answer = await client.get(f"{API_PREFIX}/jobs/{job_id}")
         if answer.status_code == 404:
             return None
         if answer.status_code == 200:
@@ -81,7 +82,8 @@ async def _listed_since(client: httpx.AsyncClient, since: datetime) -> set[str]:
     listed: set[str] = set()
     cursor: str | None = None
     while True:
-        page = (await client.get("/v1/jobs", params={"limit": 100, **({"cursor": cursor} if cursor else {})})).json()
+        params = {"limit": 100, **({"cursor": cursor} if cursor else {})}
+        page = (await client.get(f"{API_PREFIX}/jobs", params=params)).json()
         jobs = [JobPublic.model_validate(j) for j in page["data"]]
         listed.update(j.job_id for j in jobs if j.created_at >= since)
         cursor = page.get("next_cursor")

@@ -45,6 +45,7 @@ from tab_scenes.readers import read_scene
 from tab_scenes.store import load_scene
 from tab_scenes.views import colour_intrinsics, world_to_colour_camera
 from tab_schemas.agent import GroundOptions
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneModel
 from tab_sim.vlm.language import parse_query
 
@@ -113,8 +114,8 @@ def register(base_url: str, scene: str, max_frames: int | None) -> None:
     if max_frames is not None:
         body["max_frames"] = max_frames
     with httpx.Client(base_url=base_url, timeout=300) as client:
-        client.delete(f"/v1/scenes/{scene}")
-        resp = client.post("/v1/scenes", json=body)
+        client.delete(f"{API_PREFIX}/scenes/{scene}")
+        resp = client.post(f"{API_PREFIX}/scenes", json=body)
         if resp.status_code >= 400:
             raise RuntimeError(f"registering {scene} failed: {resp.status_code} {resp.text[:300]}")
 

@@ -26,6 +26,7 @@ from tab_eval import metrics
 from tab_eval.datasets import EvalQuery, GTIndex
 from tab_eval.records import ResultRecord, ResultsWriter, read_results
 from tab_schemas.agent import TERMINAL_STATUSES, GroundAccepted, GroundOptions, GroundRequest, JobPublic, JobStatus
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneRegisterRequest
 
 log = logging.getLogger(__name__)
@@ -144,21 +145,21 @@ async def ground_one(client: httpx.AsyncClient, q: EvalQuery, cfg: EvalConfig) -
     """Submit one query and poll its job to a terminal state; (job, None) or (None/job, failure code)."""
     body = GroundRequest(scene_id=q.scene_id, query=q.description, options=cfg.options)
     key = {"Idempotency-Key": idempotency_key(cfg.run_id, q.query_id)}  # the same on every retry of this POST
-    resp = await _request(client, "POST", "/v1/ground", json=body.model_dump(mode="json"), headers=key)
+    resp = await _request(client, "POST", f"{API_PREFIX}/ground", json=body.model_dump(mode="json"), headers=key)
     if resp.status_code >= 400:
         return None, _error_code(resp)
     accepted = GroundAccepted.model_validate(resp.json())
     deadline = time.monotonic() + cfg.job_timeout_s
     delay = cfg.poll_interval_s
     while True:
-        resp = await _request(client, "GET", f"/v1/jobs/{accepted.job_id}")
+        resp = await _request(client, "GET", f"{API_PREFIX}/jobs/{accepted.job_id}")
         if resp.status_code >= 400:
             return None, _error_code(resp)
         job = JobPublic.model_validate(resp.json())
         if job.status in TERMINAL_STATUSES:
             return job, None
         if time.monotonic() > deadline:
-            await _request(client, "POST", f"/v1/jobs/{accepted.job_id}/cancel")
+            await _request(client, "POST", f"{API_PREFIX}/jobs/{accepted.job_id}/cancel")
             return job, "eval_timeout"
         await asyncio.sleep(delay)
         delay = min(delay * 1.5, 0.5)
@@ -187,13 +188,14 @@ async def ensure_scenes(client: httpx.AsyncClient, scene_ids: Iterable[str], cfg
         except ValidationError:
             failed[sid] = "scene_id_invalid"
             continue
-        resp = await _request(client, "GET", f"/v1/scenes/{sid}")
+        resp = await _request(client, "GET", f"{API_PREFIX}/scenes/{sid}")
         if resp.status_code == 200:
             continue
         if resp.status_code != 404:
             failed[sid] = _error_code(resp)
             continue
-        resp = await _request(client, "POST", "/v1/scenes", json=body.model_dump(mode="json", exclude_none=True))
+        payload = body.model_dump(mode="json", exclude_none=True)
+        resp = await _request(client, "POST", f"{API_PREFIX}/scenes", json=payload)
         if resp.status_code >= 400:
             failed[sid] = f"scene_register_failed:{_error_code(resp)}"
             log.warning("registering %s from %s failed: %s", sid, body.path, failed[sid])

@@ -12,6 +12,7 @@ from pathlib import Path
 import httpx
 
 from tab_eval import datasets
+from tab_schemas.endpoints import API_PREFIX
 from tab_sim import GENERATOR_VERSION
 from tab_sim.generate import generate_scene
 from tab_sim.sensor import SensorConfig
@@ -56,8 +57,8 @@ def ensure_scene(data_root: Path, spec: SceneSpec) -> Path:
 def register(base_url: str, scene_id: str) -> None:
     """Register (or re-register) a generated scene with the running agent: `POST /v1/scenes`."""
     with httpx.Client(base_url=base_url, timeout=300) as client:
-        client.delete(f"/v1/scenes/{scene_id}")
-        resp = client.post("/v1/scenes", json={"scene_id": scene_id, "path": f"{SCENES_DIR}/{scene_id}"})
+        client.delete(f"{API_PREFIX}/scenes/{scene_id}")
+        resp = client.post(f"{API_PREFIX}/scenes", json={"scene_id": scene_id, "path": f"{SCENES_DIR}/{scene_id}"})
         if resp.status_code >= 400:
             raise RuntimeError(f"registering {scene_id} failed: {resp.status_code} {resp.text[:300]}")
 

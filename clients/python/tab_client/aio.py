@@ -13,6 +13,7 @@ from tenacity import AsyncRetrying
 
 from tab_client import core
 from tab_schemas.agent import TERMINAL_STATUSES, GroundOptions, JobArtifact, JobEvent, JobList, JobPublic, JobStatus
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneList, ScenePublic
 
 
@@ -52,14 +53,14 @@ class AsyncClient:
         """As `Client.register_scene`: a local archive or folder (uploaded), or `server_path` on the server."""
         if server_path is not None:
             body = core.scene_body(server_path, scene_id, max_frames)
-            return ScenePublic.model_validate((await self.request("POST", "/v1/scenes", json=body)).json())
+            return ScenePublic.model_validate((await self.request("POST", f"{API_PREFIX}/scenes", json=body)).json())
         if source is None:
             raise ValueError("give a local archive or folder, or server_path")
         path = Path(source)
         packed = None if core.is_archive(path) else await asyncio.to_thread(core.pack_folder, path)
         try:
             content = await asyncio.to_thread((packed or path).read_bytes)
-            response = await self.request("POST", "/v1/scenes", retry=False,
+            response = await self.request("POST", f"{API_PREFIX}/scenes", retry=False,
                                           data=core.upload_form(scene_id or core.scene_id_of(path), max_frames),
                                           files={"archive": ((packed or path).name, content)})
         finally:
@@ -68,7 +69,7 @@ class AsyncClient:
         return ScenePublic.model_validate(response.json())
 
     async def scenes(self) -> list[ScenePublic]:
-        return SceneList.model_validate((await self.request("GET", "/v1/scenes")).json()).data
+        return SceneList.model_validate((await self.request("GET", f"{API_PREFIX}/scenes")).json()).data
 
     async def ground(
         self, scene_id: str, query: str, options: GroundOptions | Mapping[str, Any] | None = None, *,
@@ -76,16 +77,18 @@ class AsyncClient:
     ) -> AsyncJob:
         """Submit a grounding job; retries carry one Idempotency-Key, so a lost answer never makes two jobs."""
         body = core.ground_body(scene_id, query, options, object_id, ann_id)
-        accepted = (await self.request("POST", "/v1/ground", json=body, headers=core.idempotency_key())).json()
+        answer = await self.request("POST", f"{API_PREFIX}/ground", json=body, headers=core.idempotency_key())
+        accepted = answer.json()
         return await self.job(accepted["job_id"])
 
     async def job(self, job_id: str) -> AsyncJob:
-        return AsyncJob(self, JobPublic.model_validate((await self.request("GET", f"/v1/jobs/{job_id}")).json()))
+        answer = await self.request("GET", f"{API_PREFIX}/jobs/{job_id}")
+        return AsyncJob(self, JobPublic.model_validate(answer.json()))
 
     async def jobs(self, *, status: JobStatus | str | None = None, limit: int = 20,
                    cursor: str | None = None) -> JobList:
         params = core.jobs_params(status, limit, cursor)
-        return JobList.model_validate((await self.request("GET", "/v1/jobs", params=params)).json())
+        return JobList.model_validate((await self.request("GET", f"{API_PREFIX}/jobs", params=params)).json())
 
 
 class AsyncJob:
@@ -97,14 +100,14 @@ class AsyncJob:
         self.job_id = state.job_id
 
     async def refresh(self) -> JobPublic:
-        answer = await self.client.request("GET", f"/v1/jobs/{self.job_id}")
+        answer = await self.client.request("GET", f"{API_PREFIX}/jobs/{self.job_id}")
         self.state = JobPublic.model_validate(answer.json())
         return self.state
 
     async def events(self) -> AsyncIterator[JobEvent]:
         """As `Job.events`: every event once, resumed with Last-Event-ID after a dropped connection."""
         cursor = core.StreamCursor()
-        url = f"/v1/jobs/{self.job_id}/events"
+        url = f"{API_PREFIX}/jobs/{self.job_id}/events"
         while True:
             try:
                 async with aconnect_sse(self.client.http, "GET", url, headers=cursor.headers(),
@@ -145,15 +148,15 @@ class AsyncJob:
         return await self.refresh()
 
     async def cancel(self) -> JobPublic:
-        answer = await self.client.request("POST", f"/v1/jobs/{self.job_id}/cancel")
+        answer = await self.client.request("POST", f"{API_PREFIX}/jobs/{self.job_id}/cancel")
         self.state = JobPublic.model_validate(answer.json())
         return self.state
 
     async def delete(self) -> None:
-        await self.client.request("DELETE", f"/v1/jobs/{self.job_id}")
+        await self.client.request("DELETE", f"{API_PREFIX}/jobs/{self.job_id}")
 
     async def artifacts(self) -> list[JobArtifact]:
-        body = (await self.client.request("GET", f"/v1/jobs/{self.job_id}/artifacts")).json()
+        body = (await self.client.request("GET", f"{API_PREFIX}/jobs/{self.job_id}/artifacts")).json()
         return [JobArtifact.model_validate(a) for a in body["data"]]
 
     async def download(self, name: str, dest: str | Path = ".") -> Path:

@@ -13,6 +13,7 @@ from tenacity import Retrying
 
 from tab_client import core
 from tab_schemas.agent import TERMINAL_STATUSES, GroundOptions, JobArtifact, JobEvent, JobList, JobPublic, JobStatus
+from tab_schemas.endpoints import API_PREFIX
 from tab_schemas.scene import SceneList, ScenePublic
 
 
@@ -55,7 +56,7 @@ class Client:
         a folder already under the server's data root."""
         if server_path is not None:
             body = core.scene_body(server_path, scene_id, max_frames)
-            return ScenePublic.model_validate(self.request("POST", "/v1/scenes", json=body).json())
+            return ScenePublic.model_validate(self.request("POST", f"{API_PREFIX}/scenes", json=body).json())
         if source is None:
             raise ValueError("give a local archive or folder, or server_path")
         path = Path(source)
@@ -63,7 +64,7 @@ class Client:
         try:
             with (packed or path).open("rb") as fh:
                 # sent once: the file stream is consumed, and a second upload of the same id would be a 409
-                response = self.request("POST", "/v1/scenes", retry=False,
+                response = self.request("POST", f"{API_PREFIX}/scenes", retry=False,
                                         data=core.upload_form(scene_id or core.scene_id_of(path), max_frames),
                                         files={"archive": ((packed or path).name, fh)})
         finally:
@@ -72,10 +73,10 @@ class Client:
         return ScenePublic.model_validate(response.json())
 
     def scenes(self) -> list[ScenePublic]:
-        return SceneList.model_validate(self.request("GET", "/v1/scenes").json()).data
+        return SceneList.model_validate(self.request("GET", f"{API_PREFIX}/scenes").json()).data
 
     def scene(self, scene_id: str) -> ScenePublic:
-        return ScenePublic.model_validate(self.request("GET", f"/v1/scenes/{scene_id}").json())
+        return ScenePublic.model_validate(self.request("GET", f"{API_PREFIX}/scenes/{scene_id}").json())
 
     # -- jobs ------------------------------------------------------------------------------------------------------
 
@@ -85,15 +86,15 @@ class Client:
     ) -> Job:
         """Submit a grounding job; retries carry one Idempotency-Key, so a lost answer never makes two jobs."""
         body = core.ground_body(scene_id, query, options, object_id, ann_id)
-        accepted = self.request("POST", "/v1/ground", json=body, headers=core.idempotency_key()).json()
+        accepted = self.request("POST", f"{API_PREFIX}/ground", json=body, headers=core.idempotency_key()).json()
         return self.job(accepted["job_id"])
 
     def job(self, job_id: str) -> Job:
-        return Job(self, JobPublic.model_validate(self.request("GET", f"/v1/jobs/{job_id}").json()))
+        return Job(self, JobPublic.model_validate(self.request("GET", f"{API_PREFIX}/jobs/{job_id}").json()))
 
     def jobs(self, *, status: JobStatus | str | None = None, limit: int = 20, cursor: str | None = None) -> JobList:
         params = core.jobs_params(status, limit, cursor)
-        return JobList.model_validate(self.request("GET", "/v1/jobs", params=params).json())
+        return JobList.model_validate(self.request("GET", f"{API_PREFIX}/jobs", params=params).json())
 
     def viewer_url(self, job_id: str) -> str:
         return self.settings.viewer_url(job_id)
@@ -111,14 +112,14 @@ class Job:
         return f"Job({self.job_id!r}, {self.state.status.value})"
 
     def refresh(self) -> JobPublic:
-        self.state = JobPublic.model_validate(self.client.request("GET", f"/v1/jobs/{self.job_id}").json())
+        self.state = JobPublic.model_validate(self.client.request("GET", f"{API_PREFIX}/jobs/{self.job_id}").json())
         return self.state
 
     def events(self) -> Iterator[JobEvent]:
         """The job's events from the start to its terminal status event, each exactly once: a dropped connection
         is resumed with Last-Event-ID; `StreamLost` after `max_reconnects` failed tries in a row."""
         cursor = core.StreamCursor()
-        url = f"/v1/jobs/{self.job_id}/events"
+        url = f"{API_PREFIX}/jobs/{self.job_id}/events"
         while True:
             try:
                 with connect_sse(self.client.http, "GET", url, headers=cursor.headers(),
@@ -159,14 +160,15 @@ class Job:
         return self.refresh()
 
     def cancel(self) -> JobPublic:
-        self.state = JobPublic.model_validate(self.client.request("POST", f"/v1/jobs/{self.job_id}/cancel").json())
+        answer = self.client.request("POST", f"{API_PREFIX}/jobs/{self.job_id}/cancel")
+        self.state = JobPublic.model_validate(answer.json())
         return self.state
 
     def delete(self) -> None:
-        self.client.request("DELETE", f"/v1/jobs/{self.job_id}")
+        self.client.request("DELETE", f"{API_PREFIX}/jobs/{self.job_id}")
 
     def artifacts(self) -> list[JobArtifact]:
-        body = self.client.request("GET", f"/v1/jobs/{self.job_id}/artifacts").json()
+        body = self.client.request("GET", f"{API_PREFIX}/jobs/{self.job_id}/artifacts").json()
         return [JobArtifact.model_validate(a) for a in body["data"]]
 
     def download(self, name: str, dest: str | Path = ".") -> Path:

@@ -31,6 +31,7 @@ from tab_scenes.store import (
     save_scene,
     scene_record_path,
 )
+from tab_schemas.errors import ErrorCode, scene_not_found_message
 from tab_schemas.scene import ImageSize, InvalidFrame, SceneModel, ScenePublic, SceneRegisterRequest
 
 UPLOAD_DIR = "scenes"
@@ -75,9 +76,10 @@ def get_scene(data_root: Path, scene_id: str, tenant: str | None = None) -> Scen
     try:
         scene = load_scene(data_root, scene_id)
     except SceneNotFound as exc:
-        raise NotFound(str(exc), code="scene_not_found", details={"scene_id": scene_id}) from exc
+        raise NotFound(str(exc), code=ErrorCode.SCENE_NOT_FOUND, details={"scene_id": scene_id}) from exc
     if tenant is not None and owner_of(scene) != tenant:
-        raise NotFound(f"scene not found: {scene_id}", code="scene_not_found", details={"scene_id": scene_id})
+        raise NotFound(scene_not_found_message(scene_id), code=ErrorCode.SCENE_NOT_FOUND,
+                       details={"scene_id": scene_id})
     return scene
 
 

@@ -17,5 +17,5 @@ class Settings(ServiceSettings):
         ge=0,
         description="Decoded depth frames kept in memory (640x480: 1.2 MB each); one 300-frame scene fits.",
     )
-    geometry_cache_scenes: int = Field(default=8, ge=1, description="Scenes whose camera constants stay in memory.")
+    camera_cache_scenes: int = Field(default=8, ge=1, description="Scenes whose camera constants stay in memory.")
     io_threads: int = Field(default=2, ge=1, le=32, description="Threads decoding and back-projecting frames.")

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 from tab_common.errors import InvalidInput, NotFound
+from tab_schemas.errors import ErrorCode
 
 
 class SceneNotFoundError(NotFound):
-    code = "scene_not_found"
+    code = ErrorCode.SCENE_NOT_FOUND
 
 
 class FrameNotFoundError(NotFound):

@@ -23,7 +23,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.geometry = GeometryService(
-            settings.data_dir, settings.depth_cache_frames, settings.geometry_cache_scenes, settings.io_threads
+            settings.data_dir, settings.depth_cache_frames, settings.camera_cache_scenes, settings.io_threads
         )
         yield
         app.state.geometry.close()

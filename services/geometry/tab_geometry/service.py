@@ -55,6 +55,7 @@ from tab_geometry.visibility import (
 )
 from tab_scenes.io import FrameReadError
 from tab_scenes.store import SceneNotFound, load_scene, scene_record_path
+from tab_schemas.errors import scene_not_found_message
 from tab_schemas.geometry import (
     AABB,
     OBB,
@@ -151,13 +152,13 @@ class GeometryService:
     """
 
     def __init__(
-        self, data_root: Path, depth_cache_frames: int = 320, geometry_cache_scenes: int = 8, io_threads: int = 2
+        self, data_root: Path, depth_cache_frames: int = 320, camera_cache_scenes: int = 8, io_threads: int = 2
     ) -> None:
         self.data_root = data_root
         self._pool = ThreadPoolExecutor(max_workers=io_threads, thread_name_prefix="geometry-io")
         self.depth = DepthCache(depth_cache_frames)
         self._geometries: OrderedDict[tuple[str, int], SceneGeometry] = OrderedDict()
-        self._geometry_cache_scenes = geometry_cache_scenes
+        self._camera_cache_scenes = camera_cache_scenes
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -171,14 +172,14 @@ class GeometryService:
             scene = load_scene(self.data_root, scene_id)
             key = (scene_id, scene_record_path(self.data_root, scene_id).stat().st_mtime_ns)
         except (SceneNotFound, FileNotFoundError) as exc:
-            raise SceneNotFoundError(f"scene not found: {scene_id}", details={"scene_id": scene_id}) from exc
+            raise SceneNotFoundError(scene_not_found_message(scene_id), details={"scene_id": scene_id}) from exc
         with self._lock:
             geom = self._geometries.get(key)
         if geom is None:
             geom = build_scene_geometry(scene)
             with self._lock:
                 self._geometries[key] = geom
-                while len(self._geometries) > self._geometry_cache_scenes:
+                while len(self._geometries) > self._camera_cache_scenes:
                     self._geometries.popitem(last=False)
         return scene, geom
 

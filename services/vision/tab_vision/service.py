@@ -22,6 +22,7 @@ from tab_scenes.errors import SceneReadError
 from tab_scenes.io import FrameReadError
 from tab_scenes.store import SceneNotFound, load_scene
 from tab_schemas.common import ModelAccounting
+from tab_schemas.errors import ErrorCode
 from tab_schemas.scene import SceneModel
 from tab_schemas.vision import (
     DetectRequest,
@@ -91,7 +92,7 @@ class VisionService:
         try:
             return load_scene(self.data_root, scene_id)
         except SceneNotFound as exc:
-            raise NotFound(str(exc), code="scene_not_found", details={"scene_id": scene_id}) from exc
+            raise NotFound(str(exc), code=ErrorCode.SCENE_NOT_FOUND, details={"scene_id": scene_id}) from exc
 
     def frames(self, scene: SceneModel, indices: Sequence[int]) -> list[FrameInput]:
         by_index = {f.index: f for f in scene.frames}

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from tab_scenes.store import SceneNotFound, list_scenes, load_scene
+from tab_schemas.errors import scene_not_found_message
 from tab_schemas.scene import FrameRecord, SceneModel
 
 
@@ -25,7 +26,7 @@ def pick_frame(data_root: Path, scene_id: str | None = None, frame: int | None =
         try:
             scene = load_scene(data_root, scene_id)
         except SceneNotFound as exc:
-            raise NoFrame(f"scene {scene_id!r} is not registered under {data_root}") from exc
+            raise NoFrame(f"{scene_not_found_message(scene_id)} under {data_root}") from exc
     by_index = {f.index: f for f in scene.frames}
     index = frame if frame is not None else scene.frames[len(scene.frames) // 2].index
     if index not in by_index:

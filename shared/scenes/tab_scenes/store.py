@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from functools import lru_cache
 from pathlib import Path
 
+from tab_schemas.errors import scene_not_found_message
 from tab_schemas.scene import SceneModel
 
 log = logging.getLogger(__name__)
@@ -27,7 +28,7 @@ class SceneNotFound(LookupError):
     """No registered scene with this id under the data root."""
 
     def __init__(self, scene_id: str) -> None:
-        super().__init__(f"scene not found: {scene_id}")
+        super().__init__(scene_not_found_message(scene_id))
         self.scene_id = scene_id
 
 

@@ -18,15 +18,14 @@ from typing import TYPE_CHECKING, Any
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from tab_schemas.errors import ABORT_CODES
+
 if TYPE_CHECKING:
     from tab_sim.vlm.knowledge import SimKnowledge
 
 _SETTINGS = re.compile(r"Settings:\s*(\{.*\})")
 _ACTION = re.compile(r"Action:\s*([A-Za-z_][A-Za-z0-9_]*)\((.*)\)\s*$", re.S)
 _OBSERVATION = "Observation:"
-#: Failure codes that end the task (the skill says: Abort with the code).
-_FATAL = frozenset({"no_target_frames", "no_reference_view", "empty_reconstruction", "no_target_masks",
-                    "query_unparseable", "no_valid_frames"})
 _THOUGHTS = {
     "query_parse": "I begin the 3D Visual Grounding pipeline: parse the query into target class, attributes, "
                    "conditions and scene feature.",
@@ -103,7 +102,7 @@ def _history(messages: list[dict[str, str]]) -> list[tuple[str | None, dict[str,
 def _decide(settings: dict[str, Any], steps: list[tuple[str | None, dict[str, Any], dict[str, Any]]]) -> str:
     if steps and steps[-1][2].get("ok") is False:
         code = str((steps[-1][2].get("error") or {}).get("code", ""))
-        if code in _FATAL:
+        if code in ABORT_CODES:  # the failures that end the task (the skill: Abort with the code)
             return _reply(f"The previous step failed with {code}; the skill cannot go on.",
                           f"Abort[{code}: {(steps[-1][2].get('error') or {}).get('message', '')}]")
     done = [(n, a, o) for n, a, o in steps if n is not None and o.get("ok") is True]
