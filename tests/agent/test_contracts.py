@@ -6,6 +6,7 @@ import fails the test."""
 
 from __future__ import annotations
 
+import ast
 import importlib
 import time
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from fastapi import FastAPI
 from PIL import Image
 from pydantic import BaseModel
 
+import tab_agent
 from tab_agent.clients import ToolClientPool
 from tab_agent.config import Settings
 from tab_agent.main import create_app
@@ -29,6 +31,7 @@ from tab_scenes.store import save_scene
 from tab_schemas import endpoints
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.endpoints import ENDPOINTS, Endpoint, Service
+from tab_schemas.errors import ABORT_CODES, FailureCode
 from tab_schemas.scene import FrameRecord, Intrinsics, SceneModel
 from tab_schemas.vlm import ChatResponse, ParseQueryResponse, ScoreResponse, SelectMarkResponse
 from tests.agent.contract_stubs import (
@@ -217,6 +220,16 @@ async def test_unparseable_scores_still_ground_on_the_detector_order(scene_root:
     assert result.aabb == STUB_BOX and result.reference_frame is not None
 
 
+async def test_unparseable_track_verifications_stop_the_temporal_expansion_only(scene_root: Path) -> None:
+    """A verification the VLM could not answer is a NO: no frame joins the track, the box still comes (MGE)."""
+    reply = {endpoints.VLM_VERIFY_TRACK: lambda _: endpoints.VLM_VERIFY_TRACK.response(
+        status="unparseable", answer=None, raw="hmm", accounting={"model_calls": 2})}
+    stubs = Stubs(overrides=reply)
+    result, _ = await _ground(scene_root, stubs)
+    assert "vlm.verify-track" in stubs.kinds() and result.aabb == STUB_BOX
+    assert result.reference_frame is not None and set(result.ste_frames) <= {result.reference_frame}
+
+
 async def test_rejected_fine_filter_reverts_to_the_coarse_frames(scene_root: Path) -> None:
     reply = {endpoints.VLM_SCENE_FILTER: lambda body: endpoints.VLM_SCENE_FILTER.response(
         results=[{"frame": f.frame, "status": "ok", "answer": False} for f in body.frames],
@@ -321,3 +334,25 @@ async def test_agent_runs_the_real_pipeline_against_the_stub_services(
         assert job.status.value == "succeeded", job.error
         assert job.result is not None and job.result.aabb == STUB_BOX
         assert job.accounting.by_kind["vlm.parse-query"] == 1 and job.accounting.geometry_calls > 0
+
+
+# --- failure codes ---------------------------------------------------------------------------------------------
+
+
+def _literal_failure_codes() -> set[str]:
+    """Every code the agent's source raises a `PipelineFailure` with as a string literal."""
+    codes = set()
+    for path in Path(tab_agent.__file__).parent.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None))
+                    == "PipelineFailure" and node.args and isinstance(node.args[0], ast.Constant)):
+                codes.add(str(node.args[0].value))
+    return codes
+
+
+def test_every_failure_code_the_agent_raises_is_declared() -> None:
+    from tab_agent.pipeline.planners.react import FAILURE_CODES
+
+    raised = _literal_failure_codes()
+    assert raised and raised <= set(FailureCode), raised - set(FailureCode)
+    assert FAILURE_CODES == ABORT_CODES

@@ -81,7 +81,7 @@ class ServiceClient:
         def stop(state: RetryCallState) -> bool:
             nonlocal failures
             if _busy(state.outcome.exception() if state.outcome else None):
-                return state.seconds_since_start >= self.busy_wait_s
+                return (state.seconds_since_start or 0.0) >= self.busy_wait_s
             failures += 1
             return failures >= self.attempts
 
