@@ -137,14 +137,14 @@ class AsyncDroppingTransport(httpx.AsyncHTTPTransport):
 
                 async def cut() -> AsyncIterator[bytes]:
                     sent = 0
-                    async for chunk in inner:  # type: ignore[union-attr]
+                    async for chunk in inner:
                         if sent + len(chunk) > limit:
                             yield chunk[: limit - sent]
                             raise httpx.ReadError("connection dropped by the test")
                         sent += len(chunk)
                         yield chunk
 
-                response.stream = _Body(cut(), inner)  # type: ignore[arg-type]
+                response.stream = _Body(cut(), inner)
         return response
 
 
@@ -158,7 +158,7 @@ class _Body(httpx.AsyncByteStream):
             yield chunk
 
     async def aclose(self) -> None:
-        await self.inner.aclose()  # type: ignore[attr-defined]
+        await self.inner.aclose()
 
 
 def test_async_events_resume_after_drops_like_the_sync_client(demo_stack: DemoStack) -> None:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
+from types import ModuleType
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def _settings_table_module():  # type: ignore[no-untyped-def]
+def _settings_table_module() -> ModuleType:
     spec = importlib.util.spec_from_file_location("settings_table", REPO / "scripts" / "settings_table.py")
     assert spec and spec.loader
     module = importlib.util.module_from_spec(spec)

@@ -42,8 +42,8 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
 def test_register_ground_follow_events_and_read_result(stack: object) -> None:
     from tests.utils.synthetic import _copy_tree, cached_scene_folder
 
-    agent = stack.urls["agent"]  # type: ignore[attr-defined]
-    data_dir: Path = stack.data_dir  # type: ignore[attr-defined]
+    agent = stack.urls["agent"]
+    data_dir: Path = stack.data_dir
     _copy_tree(cached_scene_folder("e2e0000_00", seed=7, num_frames=40), data_dir / "scenes" / "e2e0000_00")
     query = json.loads((data_dir / "scenes" / "e2e0000_00" / "gt" / "queries.json").read_text())[0]["description"]
     with httpx.Client(base_url=agent, timeout=60) as client:

@@ -79,7 +79,7 @@ def test_ablation_figures_table_and_chart(tmp_path: Path) -> None:
     figures = ablation_figures(records)
     assert figures["full_acc50"] == 0.5 and figures["full_acc25"] == 0.75 and figures["none_acc50"] == 0.5
     assert figures["full_miou"] == pytest.approx((0.7 + 0.4 + 0.0 + 0.9) / 4)
-    lo, hi = figures["full_acc50_ci95"]  # type: ignore[misc]
+    lo, hi = figures["full_acc50_ci95"]
     assert 0.0 <= lo <= 0.5 <= hi <= 1.0 and hi - lo >= 0.25
     assert figures["full_unique_n"] == 4 and figures["full_multiple_n"] == 0
     table = ablation_table(figures)

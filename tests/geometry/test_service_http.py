@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from httpx import Response
 
 from tests.geometry.scenes import BOX_HALF, BOX_Z, COLOR_K
 
@@ -15,7 +17,7 @@ MASKS = [{"frame": i, "mask": f"scenes/analytic/masks/{i:05d}.png"} for i in ran
 EXACT = {"erode_px": 0, "drop_depth_edges": False, "sor_std_ratio": 10.0}  # SOR trims a grid's border rows
 
 
-def _error(resp, status: int, code: str) -> dict:  # type: ignore[no-untyped-def]
+def _error(resp: Response, status: int, code: str) -> dict[str, Any]:
     assert resp.status_code == status, resp.text
     body = resp.json()["error"]
     assert body["code"] == code

@@ -16,7 +16,7 @@ REAL = "scene0050_00"
 
 
 def _p(pid: int, box: list[float]) -> Proposal:
-    return Proposal(pid, "chair", 0.9, tuple(box))  # type: ignore[arg-type]
+    return Proposal(pid, "chair", 0.9, tuple(box))
 
 
 def test_snap_takes_the_best_proposal_above_a_quarter_iou() -> None:

@@ -24,7 +24,7 @@ LONG = "a" * 300
 
 
 def _code(response: object) -> str:
-    return str(response.json()["error"]["code"])  # type: ignore[attr-defined]
+    return str(response.json()["error"]["code"])
 
 
 def _marks(out: str | None = None, **extra: object) -> dict[str, object]:

@@ -47,7 +47,7 @@ def browser() -> Iterator[object]:
 
 
 def _console_errors(driver: object) -> list[str]:
-    return [f"{e['level']}: {e['message']}" for e in driver.get_log("browser") if e["level"] == "SEVERE"]  # type: ignore[attr-defined]
+    return [f"{e['level']}: {e['message']}" for e in driver.get_log("browser") if e["level"] == "SEVERE"]
 
 
 def _auth(stack: DemoStack) -> dict[str, str]:
@@ -79,21 +79,21 @@ def _enter_key(driver: object, key: str) -> None:
     from selenium.webdriver.support import expected_conditions
     from selenium.webdriver.support.ui import WebDriverWait
 
-    old_body = driver.find_element(By.TAG_NAME, "body")  # type: ignore[attr-defined]
-    driver.find_element(By.ID, "api-key").send_keys(key)  # type: ignore[attr-defined]
-    driver.find_element(By.CSS_SELECTOR, "#api-key-form button").click()  # type: ignore[attr-defined]
+    old_body = driver.find_element(By.TAG_NAME, "body")
+    driver.find_element(By.ID, "api-key").send_keys(key)
+    driver.find_element(By.CSS_SELECTOR, "#api-key-form button").click()
     WebDriverWait(driver, 30).until(expected_conditions.staleness_of(old_body))
 
 
 def _open(driver: object, stack: DemoStack, path: str) -> str:
     """Load `path`; on a secure stack answer the key form (the only console errors allowed: the 401s)."""
-    driver.get(f"{stack.url}{path}")  # type: ignore[attr-defined]
+    driver.get(f"{stack.url}{path}")
     ready = _wait_ready(driver)
     if stack.api_key is None:
         return ready
     assert ready == "key", "a secure-mode API must make the page ask for a key"
     SHOTS.mkdir(parents=True, exist_ok=True)
-    driver.save_screenshot(str(SHOTS / "job_page_key.png"))  # type: ignore[attr-defined]
+    driver.save_screenshot(str(SHOTS / "job_page_key.png"))
     refused = _console_errors(driver)
     assert refused and all("401" in e for e in refused), refused
     _enter_key(driver, stack.api_key)
@@ -124,38 +124,38 @@ def test_job_page_shows_box_stages_pictures_and_3d_without_console_errors(
     job = httpx.get(f"{stack.url}/v1/jobs/{stack.job_id}", headers=_auth(stack), timeout=30).json()
     ready = _open(driver, stack, job["links"]["viewer"])
     SHOTS.mkdir(parents=True, exist_ok=True)
-    driver.save_screenshot(str(SHOTS / ("job_page.png" if mode == "open" else "job_page_secure.png")))  # type: ignore[attr-defined]
+    driver.save_screenshot(str(SHOTS / ("job_page.png" if mode == "open" else "job_page_secure.png")))
     errors = _console_errors(driver)
-    message = driver.find_element(By.ID, "message").text  # type: ignore[attr-defined]
+    message = driver.find_element(By.ID, "message").text
     assert not errors, errors
     assert ready == "true", message
 
     def text(element_id: str) -> str:
-        return str(driver.find_element(By.ID, element_id).text)  # type: ignore[attr-defined]
+        return str(driver.find_element(By.ID, element_id).text)
 
     box = job["result"]["aabb"]
     assert [float(v) for v in text("box-center").split(",")] == pytest.approx(box["center"], abs=1e-3)
     assert [float(v) for v in text("box-size").split(",")] == pytest.approx(box["size"], abs=1e-3)
     assert float(text("confidence")) == pytest.approx(job["result"]["confidence"], abs=1e-3)
-    stages = [li.get_attribute("data-stage") for li in driver.find_elements(By.CSS_SELECTOR, "#stages li")]  # type: ignore[attr-defined]
+    stages = [li.get_attribute("data-stage") for li in driver.find_elements(By.CSS_SELECTOR, "#stages li")]
     assert stages == _stage_events(stack) and {"parse", "ste", "mge", "bbox"} <= set(stages)
     assert text("status") == "succeeded"
     for figure in ("marks-view", "reference-view", "box-views"):
-        width = driver.execute_script(  # type: ignore[attr-defined]
+        width = driver.execute_script(
             f"return document.querySelector('#{figure} img')?.naturalWidth ?? 0")
         assert width > 0, f"{figure} picture did not load"
-    trace_rows = driver.find_elements(By.CSS_SELECTOR, "#trace tbody tr")  # type: ignore[attr-defined]
+    trace_rows = driver.find_elements(By.CSS_SELECTOR, "#trace tbody tr")
     assert len(trace_rows) == len(job["result"]["stages_run"]) and "Step" in trace_rows[0].text
-    assert driver.find_elements(By.CSS_SELECTOR, "#artifacts a")  # type: ignore[attr-defined]
+    assert driver.find_elements(By.CSS_SELECTOR, "#artifacts a")
     assert "VLM calls" in text("accounting")
-    view = driver.find_element(By.ID, "scene3d")  # type: ignore[attr-defined]
+    view = driver.find_element(By.ID, "scene3d")
     assert int(view.get_attribute("data-points")) > job["result"]["num_points"]
     pixels = np.asarray(Image.open(io.BytesIO(view.screenshot_as_png)).convert("RGB"), dtype=np.float32)
     assert pixels.std() > 10, "the 3D view drew nothing"
     green = (pixels[..., 1] > 150) & (pixels[..., 0] < 100) & (pixels[..., 2] < 100)
     assert green.sum() > 50, "the box's green edges are not in the 3D view"
     expected = httpx.get(f"{stack.url}{job['links']['exports']['box.ply']}", headers=_auth(stack), timeout=30)
-    saved = driver.execute_async_script(DOWNLOAD_JS, "#exports a:nth-of-type(2)")  # type: ignore[attr-defined]
+    saved = driver.execute_async_script(DOWNLOAD_JS, "#exports a:nth-of-type(2)")
     assert saved == {"name": f"{job['job_id']}_box.ply", "size": len(expected.content)}, saved
     assert not _console_errors(driver)
 
@@ -167,20 +167,20 @@ def test_jobs_page_lists_the_job_live(browser: object, mode: str, request: pytes
 
     stack: DemoStack = request.getfixturevalue("demo_stack" if mode == "open" else "secure_demo_stack")
     driver = browser
-    driver.get(f"{stack.url}/viewer")  # type: ignore[attr-defined]
+    driver.get(f"{stack.url}/viewer")
     if stack.api_key is not None:
-        driver.execute_script("sessionStorage.removeItem('tab.apiKey')")  # type: ignore[attr-defined]
-        driver.refresh()  # type: ignore[attr-defined]
+        driver.execute_script("sessionStorage.removeItem('tab.apiKey')")
+        driver.refresh()
         WebDriverWait(driver, 30).until(lambda d: d.find_elements(By.ID, "api-key"))
         assert all("401" in e for e in _console_errors(driver))
         _enter_key(driver, stack.api_key)
     row = WebDriverWait(driver, 30).until(
         lambda d: d.find_elements(By.CSS_SELECTOR, f"tr[data-job='{stack.job_id}']"))
     assert "succeeded" in row[0].text
-    driver.save_screenshot(str(SHOTS / ("jobs_page.png" if mode == "open" else "jobs_page_secure.png")))  # type: ignore[attr-defined]
+    driver.save_screenshot(str(SHOTS / ("jobs_page.png" if mode == "open" else "jobs_page_secure.png")))
     assert not _console_errors(driver)
     if mode == "secure":
         # The key lives in this tab's sessionStorage; forgetting it brings the key form back.
-        driver.find_element(By.ID, "forget-key").click()  # type: ignore[attr-defined]
+        driver.find_element(By.ID, "forget-key").click()
         WebDriverWait(driver, 30).until(lambda d: d.find_elements(By.ID, "api-key"))
-        assert driver.execute_script("return sessionStorage.getItem('tab.apiKey')") is None  # type: ignore[attr-defined]
+        assert driver.execute_script("return sessionStorage.getItem('tab.apiKey')") is None

@@ -42,7 +42,7 @@ def test_every_backend_passes_on_a_registered_frame(
     assert code == 0 and report["ok"] is True and len(lines) == len(BACKENDS)
     for name, line in zip(BACKENDS, lines, strict=True):
         assert line.startswith(f"ok   {name}: ") and " ms/frame, " in line and "cpu float32" in line
-        entry = report["backends"][name]  # type: ignore[index]
+        entry = report["backends"][name]
         assert entry["device"] == "cpu" and entry["dtype"] == "float32" and entry["peak_mib"] > 0
         assert entry["results"] >= 1 and entry["ms_per_frame"] > 0
         picture = cv2.imread(entry["picture"])

@@ -130,7 +130,7 @@ def test_a_broken_checkpoint_fails_with_its_reason(
 ) -> None:
     folder = tmp_path / "model"
     shutil.copytree(qwen3, folder)
-    edit(folder)  # type: ignore[operator]
+    edit(folder)
     _in_process(monkeypatch, scene_root, str(folder))
     code, lines, _ = _run_main(capsys)
     (line,) = lines

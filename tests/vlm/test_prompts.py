@@ -38,7 +38,7 @@ IMAGES = {"parse_query": 0, "scene_filter": 1, "score": 1, "verify_track": 3, "s
 
 @pytest.mark.parametrize("kind", PROMPT_KINDS)
 def test_each_prompt_renders_with_its_marker_and_the_raw_query(kind: str) -> None:
-    system, user = build_messages(kind, [IMG] * IMAGES[kind], **_variables(kind))  # type: ignore[arg-type]
+    system, user = build_messages(kind, [IMG] * IMAGES[kind], **_variables(kind))
     assert system.text.startswith(MARKERS[kind])
     assert SIM_MARKERS[kind] == MARKERS[kind], "the simulated VLM recognises prompts by these phrases"
     assert r'"the brown chair \"next to\" the table"' in user.text
@@ -52,14 +52,14 @@ def test_missing_variable_fails_loudly() -> None:
 
 def test_image_slots_must_match_images() -> None:
     with pytest.raises(PromptError):
-        build_messages("score", [IMG, IMG], **_variables("score"))  # type: ignore[arg-type]
+        build_messages("score", [IMG, IMG], **_variables("score"))
 
 
 def test_boxes_and_marks_are_rendered_as_text() -> None:
-    _, user = build_messages("verify_track", [IMG] * 3, **_variables("verify_track"))  # type: ignore[arg-type]
+    _, user = build_messages("verify_track", [IMG] * 3, **_variables("verify_track"))
     assert "target box [x1, y1, x2, y2] in pixels of the 640x480 frame: [10.0, 20.0, 110.0, 220.0]" in user.text
     assert user.text.count("target box") == 1
-    _, user = build_messages("select_mark", [IMG], **_variables("select_mark"))  # type: ignore[arg-type]
+    _, user = build_messages("select_mark", [IMG], **_variables("select_mark"))
     assert "ID 0: box [1.0, 2.0, 3.0, 4.0]" in user.text and "ID 1: box [5, 6, 7, 8]" in user.text
 
 
@@ -83,17 +83,17 @@ def test_shared_prefix_layout_puts_the_image_before_the_judgment(kind: str) -> N
     """Every judgment of one frame opens with the same system prompt and image (a prefix cache reuses them); the
     judgment's own system text follows the image, and the simulated VLM still recognises it."""
 
-    system, user = build_messages(kind, [IMG], layout="shared_prefix", **_variables(kind))  # type: ignore[arg-type]
+    system, user = build_messages(kind, [IMG], layout="shared_prefix", **_variables(kind))
     assert system.text.startswith(SHARED_SYSTEM_MARKER)
     assert user.parts[0] is IMG and isinstance(user.parts[1], str) and user.parts[1].startswith(MARKERS[kind])
-    paper_system, paper_user = build_messages(kind, [IMG], **_variables(kind))  # type: ignore[arg-type]
+    paper_system, paper_user = build_messages(kind, [IMG], **_variables(kind))
     assert paper_system.text.startswith(MARKERS[kind]) and paper_user.parts[0] is IMG
     other = "score" if kind == "scene_filter" else "scene_filter"
-    other_system, other_user = build_messages(other, [IMG], layout="shared_prefix",  # type: ignore[arg-type]
+    other_system, other_user = build_messages(other, [IMG], layout="shared_prefix",
                                               **_variables(other))
     assert other_system.text == system.text and other_user.parts[0] is IMG
     jpeg = ImagePart(jpeg=cv2.imencode(".jpg", np.zeros((48, 64, 3), np.uint8))[1].tobytes(), width=64, height=48)
-    shared = build_messages(kind, [jpeg], layout="shared_prefix", **_variables(kind))  # type: ignore[arg-type]
+    shared = build_messages(kind, [jpeg], layout="shared_prefix", **_variables(kind))
     assert read_request([message_payload(m) for m in shared]).kind == kind
 
 

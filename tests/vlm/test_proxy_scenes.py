@@ -27,7 +27,7 @@ class Truth:
         self.root = root
         self.k = SimKnowledge(root)
         self.scene = self.k.scenes()[0]
-        gt = self.root / self.scene.ground_truth  # type: ignore[operator]
+        gt = self.root / self.scene.ground_truth
         self.visible = {int(k): set(v) for k, v in json.loads((gt / "visible.json").read_text()).items()}
         self.objects = json.loads((gt / "objects.json").read_text())["objects"]
         labels = Counter(o["label"] for o in self.objects if not o["structural"])
@@ -45,7 +45,7 @@ class Truth:
         return (self.target["id"] if oid is None else oid) in self.visible.get(frame, set())
 
     def box(self, frame: int, oid: int) -> list[float]:
-        mask = cv2.imread(str(self.root / self.scene.ground_truth / "instances" / f"{frame:05d}.png"),  # type: ignore[operator]
+        mask = cv2.imread(str(self.root / self.scene.ground_truth / "instances" / f"{frame:05d}.png"),
                           cv2.IMREAD_UNCHANGED)
         x, y, w, h = cv2.boundingRect((mask == oid + 1).astype("uint8"))
         return [float(x), float(y), float(x + w), float(y + h)]

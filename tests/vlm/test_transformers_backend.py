@@ -45,7 +45,7 @@ async def _run(model_dir: Path, root: Path, max_tokens: int) -> object:
 
 @pytest.mark.parametrize("family", ["qwen2_5_vl", "qwen3_vl"])
 async def test_tiny_qwen_answers_yes_through_generate(tmp_path: Path, frame_root: Path, family: str) -> None:
-    model_dir = save_qwen_vl(tmp_path / family, family, answer_yes=True)  # type: ignore[arg-type]
+    model_dir = save_qwen_vl(tmp_path / family, family, answer_yes=True)
     response = await _run(model_dir, frame_root, max_tokens=1)
     result = response.results[0]
     assert (result.status, result.answer, result.raw) == ("ok", True, "yes")

@@ -175,7 +175,7 @@ async def test_view_tries(scene: tuple[Path, ReferringQuery], monkeypatch: pytes
     ours = await _run(root, q.description, "ours", "views_ours", {})
     authors = await _run(root, q.description, "authors", "views_authors", {})
     assert ours.failure is not None and authors.failure is not None
-    tried_ours, tried_authors = ours.failure.details["tried"], authors.failure.details["tried"]  # type: ignore[index]
+    tried_ours, tried_authors = ours.failure.details["tried"], authors.failure.details["tried"]
     ranked = len(_frames(authors.bodies(VLM_SCORE)[0])) * len(authors.bodies(VLM_SCORE))
     assert len(tried_ours) == MAX_VIEW_TRIES < len(tried_authors) == ranked
 
