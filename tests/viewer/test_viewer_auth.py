@@ -28,8 +28,8 @@ def _concrete(path: str) -> str:
 
 
 async def test_viewer_loads_without_a_key_and_every_v1_route_refuses_one(secure_app: object) -> None:
-    paths: dict[str, dict[str, object]] = secure_app.openapi()["paths"]  # type: ignore[attr-defined]
-    transport = httpx.ASGITransport(app=secure_app)  # type: ignore[arg-type]
+    paths: dict[str, dict[str, object]] = secure_app.openapi()["paths"]
+    transport = httpx.ASGITransport(app=secure_app)
     async with httpx.AsyncClient(transport=transport, base_url="http://agent") as client:
         for path in ("/viewer/", "/viewer/jobs/abc", "/viewer/static/job.js", "/viewer/static/api.js",
                      "/viewer/static/vendor/fetch-event-source/fetch.js"):
