@@ -16,7 +16,7 @@ REAL = "scene0050_00"
 
 
 def _p(pid: int, box: list[float]) -> Proposal:
-    return Proposal(pid, "chair", 0.9, tuple(box))  # type: ignore[arg-type]
+    return Proposal(pid, "chair", 0.9, tuple(box))
 
 
 def test_snap_takes_the_best_proposal_above_a_quarter_iou() -> None:
@@ -66,8 +66,8 @@ def test_registration_keeps_the_proposals_reference(data_root: Path, small_scan:
 
 @pytest.mark.shared_data
 def test_real_proposal_files_snap_gt_boxes_to_their_objects(shared_data: Path) -> None:
-    """The real files parse; SPAZER's Nr3D table holds GT boxes (reference notes 3.2), so a GT box snaps to
-    its own id there; Mask3D-style and Transcrib3D predictions snap the ottoman to an ottoman-sized box."""
+    """The real files parse; SPAZER's Nr3D table holds GT boxes (docs/reference-code.md#evaluation), so a GT box
+    snaps to its own id there; Mask3D-style and Transcrib3D predictions snap the ottoman to an ottoman-sized box."""
     folder = shared_data / "scannet-gt" / REAL
     objects = json.loads((folder / "objects_gt_aabb.json").read_text())["objects"]
     gt = {o["id"]: [*o["center"], *o["size"]] for o in objects}
