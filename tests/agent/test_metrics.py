@@ -10,7 +10,7 @@ from prometheus_client import REGISTRY
 
 from tab_agent.config import Settings
 from tab_agent.jobs.queue import make_queue
-from tab_agent.worker.app import make_store
+from tab_agent.jobs.store import make_store
 from tab_agent.worker.health import create_health_app, embedded_server
 from tests.agent.helpers import ok_pipeline, running_worker, wait_terminal
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from tab_agent.config import Settings
+from tab_agent.jobs.store import make_store
 from tab_agent.retention import run
-from tab_agent.worker.app import make_store
 from tab_common.artifacts import FILE_MODE, atomic_write_bytes
 from tab_common.retention import Budget, Policy, plan, scan
 from tab_schemas.agent import GroundOptions, JobPublic, JobStatus

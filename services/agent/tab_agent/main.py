@@ -16,9 +16,9 @@ from tab_agent.api.sse import StreamSlots
 from tab_agent.clients.tools import ToolClientPool
 from tab_agent.config import Settings
 from tab_agent.jobs.queue import make_queue
+from tab_agent.jobs.store import make_store
 from tab_agent.metrics import refresh_queue_gauges
 from tab_agent.readiness import ADVISORY, READINESS
-from tab_agent.worker.app import make_store
 from tab_common.app import build_app
 from tab_common.auth import ApiKeyRing, get_tenant
 from tab_schemas.scene import SceneRegisterRequest

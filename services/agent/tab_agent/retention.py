@@ -13,8 +13,7 @@ import logging
 import sys
 
 from tab_agent.config import Settings
-from tab_agent.jobs.store import JobNotFound, JobStore
-from tab_agent.worker.app import make_store
+from tab_agent.jobs.store import JobNotFound, JobStore, make_store
 from tab_common.logging import configure_logging
 from tab_common.retention import Budget, Policy, Unit, delete, plan, scan
 from tab_schemas.agent import JobStatus

@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 
 from fastapi.sse import format_sse_event
 
-from tab_agent.jobs.states import is_terminal
+from tab_agent.jobs.lifecycle import is_terminal
 from tab_agent.jobs.store import JobNotFound, JobStore, is_terminal_event
 from tab_common.errors import Unavailable
 from tab_schemas.agent import JobEvent

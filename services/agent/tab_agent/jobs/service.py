@@ -13,11 +13,11 @@ from pathlib import Path
 
 from tab_agent.config import Settings
 from tab_agent.job_artifacts import job_dir
+from tab_agent.jobs import lifecycle
 from tab_agent.jobs import queue as jobqueue
+from tab_agent.jobs.lifecycle import IllegalTransition, JobNotFound
 from tab_agent.jobs.queue import GroundingQueue
-from tab_agent.jobs.states import IllegalTransition
-from tab_agent.jobs.store import JobNotFound, JobStore
-from tab_agent.jobs.translog import log_transition
+from tab_agent.jobs.store import JobStore
 from tab_common.auth import OPEN_TENANT, Tenant
 from tab_common.errors import ServiceError
 from tab_schemas.agent import GroundRequest, JobPublic, JobStatus
@@ -82,9 +82,8 @@ async def submit(
                 log.info("idempotent replay of job %s, not stored yet", other_id)
                 return _new_job(other_id, request)
     job = _new_job(job_id, request)
-    await store.create(job, tenant_id)
+    await lifecycle.create(store, job, tenant_id)
     await jobqueue.enqueue(queue, settings, job_id)
-    log_transition(job_id, JobStatus.queued, attempt=0)
     return job
 
 
@@ -100,11 +99,8 @@ async def cancel(*, store: JobStore, queue: GroundingQueue, job_id: str) -> JobP
     job = await store.get(job_id)
     if job.status == JobStatus.queued:
         try:
-            job = await store.transition(
-                job_id, JobStatus.cancelled, expect=frozenset({JobStatus.queued}), message="cancelled while queued"
-            )
+            job = await lifecycle.cancel_queued(store, job_id)
             await jobqueue.abort(queue, job_id, "cancelled")
-            log_transition(job_id, JobStatus.cancelled, attempt=job.attempts, reason="cancelled while queued")
             return job
         except IllegalTransition:
             job = await store.get(job_id)

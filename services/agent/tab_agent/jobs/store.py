@@ -2,7 +2,8 @@
 
 A job's state is one hash whose fields are the `JobPublic` fields, each JSON-encoded (never pickle), so other
 processes and people with `redis-cli` can read it. Status changes go through `transition`, an optimistic
-WATCH/MULTI transaction that refuses illegal moves and appends the status event in the same transaction.
+WATCH/MULTI transaction that makes one of the lifecycle's named moves (`tab_agent.jobs.lifecycle`), refusing it
+when the current state does not admit it, and appends the status event in the same transaction.
 """
 
 from __future__ import annotations
@@ -16,21 +17,14 @@ from typing import Any, TypeVar
 from redis.asyncio import BlockingConnectionPool, Redis
 from redis.exceptions import WatchError
 
+from tab_agent.config import Settings
 from tab_agent.jobs.keys import Keys
-from tab_agent.jobs.states import IllegalTransition, check_transition, is_terminal
+from tab_agent.jobs.lifecycle import IllegalTransition, JobNotFound, Move, is_terminal
 from tab_common.auth import OPEN_TENANT
 from tab_schemas.agent import JobEvent, JobPublic, JobStatus
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
-
-
-class JobNotFound(LookupError):
-    """No job with this id (never created, or expired)."""
-
-    def __init__(self, job_id: str) -> None:
-        super().__init__(f"job not found: {job_id}")
-        self.job_id = job_id
 
 
 def _now() -> datetime:
@@ -137,26 +131,22 @@ class JobStore:
     async def transition(
         self,
         job_id: str,
-        target: JobStatus,
+        move: Move,
         *,
-        expect: frozenset[JobStatus] | None = None,
-        where: Callable[[JobPublic], bool] | None = None,
         message: str | None = None,
         data: dict[str, Any] | None = None,
         **fields: Any,
     ) -> JobPublic:
-        """Move the job to `target` (refusing illegal moves), set `fields`, and emit the status event atomically.
+        """Make `move` (to `move.target`), set `fields`, and emit the status event, in one transaction.
 
-        `expect` narrows the legal source states further (e.g. cancel only from queued) and `where` adds any
-        other condition on the current state (e.g. "still attempt 2"), both checked inside the transaction. Raises
-        `JobNotFound`, or `IllegalTransition` from the state machine.
+        Only `tab_agent.jobs.lifecycle` calls this. Raises `JobNotFound`, or `IllegalTransition` when the current
+        state does not admit the move (checked under WATCH, so no other writer can slip in between).
         """
         key = self.keys.job(job_id)
+        target = move.target
 
-        async def move(pipe: Any, current: JobPublic, tenant: str) -> JobPublic:
-            if (expect is not None and current.status not in expect) or (where and not where(current)):
-                raise IllegalTransition(job_id, current.status, target)
-            check_transition(job_id, current.status, target)
+        async def write(pipe: Any, current: JobPublic, tenant: str) -> JobPublic:
+            move.check(job_id, current)
             updates = {"status": target, **fields}
             if is_terminal(target):
                 updates.setdefault("finished_at", _now())
@@ -176,7 +166,7 @@ class JobStore:
             await pipe.execute()
             return updated
 
-        return await self._watched(job_id, move)
+        return await self._watched(job_id, write)
 
     async def delete_finished(self, job_id: str) -> None:
         """Remove a finished job's state, index entries, events and cancel flag in one transaction.
@@ -273,6 +263,16 @@ class JobStore:
         pipe.expire(stream, self.events_ttl_s)
 
 
+def make_store(settings: Settings, max_connections: int | None = None) -> JobStore:
+    """The store of the API, the worker and the retention job, each on its own Redis pool (default size
+    `redis_max_connections`; the API's event streams get another)."""
+    return JobStore.from_url(
+        settings.redis_url, Keys(settings.key_prefix), events_ttl_s=settings.events_ttl_s,
+        job_ttl_s=settings.job_ttl_s, idempotency_ttl_s=settings.idempotency_ttl_s,
+        max_connections=max_connections or settings.redis_max_connections,
+    )
+
+
 def _status_event(status: JobStatus, message: str | None, data: dict[str, Any] | None = None) -> dict[str, Any]:
     body = {"status": status.value, "terminal": is_terminal(status), **(data or {})}
     return {"type": "status", "ts": _now().isoformat(), "stage": None, "message": message, "data": body}
@@ -283,4 +283,4 @@ def is_terminal_event(event: JobEvent) -> bool:
     return event.type == "status" and bool(event.data.get("terminal"))
 
 
-__all__ = ["TENANT_FIELD", "JobNotFound", "JobStore", "is_terminal_event"]
+__all__ = ["TENANT_FIELD", "JobNotFound", "JobStore", "is_terminal_event", "make_store"]

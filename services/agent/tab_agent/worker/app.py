@@ -12,22 +12,12 @@ from tenacity import AsyncRetrying, before_sleep_log, stop_after_delay, wait_exp
 
 from tab_agent.clients.tools import ToolClientPool
 from tab_agent.config import Settings
-from tab_agent.jobs.keys import Keys
 from tab_agent.jobs.queue import JOB_FUNCTION, GroundingQueue, make_queue
-from tab_agent.jobs.store import JobStore
+from tab_agent.jobs.store import JobStore, make_store
 from tab_agent.worker.health import create_health_app, embedded_server
 from tab_agent.worker.runner import Pipeline, WorkerState, load_pipeline, run_job
 
 log = logging.getLogger(__name__)
-
-
-def make_store(settings: Settings, max_connections: int | None = None) -> JobStore:
-    """A store on its own Redis pool (default size `redis_max_connections`; the API's event streams get another)."""
-    return JobStore.from_url(
-        settings.redis_url, Keys(settings.key_prefix), events_ttl_s=settings.events_ttl_s,
-        job_ttl_s=settings.job_ttl_s, idempotency_ttl_s=settings.idempotency_ttl_s,
-        max_connections=max_connections or settings.redis_max_connections,
-    )
 
 
 async def wait_for_redis(store: JobStore, timeout_s: float = 60.0) -> None:
@@ -101,4 +91,4 @@ async def serve_worker(settings: Settings, pipeline: Pipeline | None = None) -> 
         await queue.disconnect()
 
 
-__all__ = ["build_worker", "make_store", "serve_worker", "wait_for_redis"]
+__all__ = ["build_worker", "serve_worker", "wait_for_redis"]

@@ -5,9 +5,9 @@ failed with its code; `JobCancelled` or the cancel flag -> cancelled; a tool out
 `tool_unavailable`; a timeout -> failed `timeout`; any other exception -> failed `internal_error`, and the
 worker carries on. A heartbeat refreshes the saq job while the pipeline runs, so only a dead worker is swept.
 
-Each attempt writes the public state only while it is the job's current attempt (`attempts` in the state
-equals its saq attempt), so an attempt whose worker was presumed dead and swept can never end, or requeue, the
-attempt that replaced it; it notices at its next heartbeat and stops.
+Every change of the public state is one of `tab_agent.jobs.lifecycle`'s named moves (claim, finish, requeue),
+made only while this attempt owns the job (`lifecycle.owns`); an attempt that was swept notices at its next
+heartbeat and stops.
 """
 
 from __future__ import annotations
@@ -18,29 +18,25 @@ import logging
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from typing import Any
 
 from saq import Job
 
 from tab_agent.clients.tools import ToolClientPool
 from tab_agent.config import Settings
-from tab_agent.jobs.states import IllegalTransition
-from tab_agent.jobs.store import JobNotFound, JobStore
-from tab_agent.jobs.translog import log_transition
+from tab_agent.jobs import lifecycle
+from tab_agent.jobs.store import JobStore
 from tab_agent.metrics import observe_job
 from tab_agent.pipeline.api import JobCancelled, JobContext, PipelineFailure, ToolCallError
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes
 from tab_common.logging import job_id_var
-from tab_schemas.agent import GroundRequest, GroundResult, JobPublic, JobStatus
+from tab_schemas.agent import GroundRequest, GroundResult, JobStatus
 from tab_schemas.common import ErrorBody
 
 log = logging.getLogger(__name__)
 
 Pipeline = Callable[[GroundRequest, JobContext], Awaitable[GroundResult]]
-RUNNING = frozenset({JobStatus.running})
-CLAIMABLE = frozenset({JobStatus.queued, JobStatus.running})
 
 
 @dataclass
@@ -81,32 +77,10 @@ async def run_job(ctx: dict[str, Any], *, job_id: str) -> str:
         job_id_var.reset(token)
 
 
-def claimable(attempt: int) -> Callable[[JobPublic], bool]:
-    """Queued, or still `running` for an earlier attempt whose loss the sweeper could not record."""
-
-    def check(job: JobPublic) -> bool:
-        return job.status == JobStatus.queued or job.attempts < attempt
-
-    return check
-
-
-def owned_by(attempt: int) -> Callable[[JobPublic], bool]:
-    def check(job: JobPublic) -> bool:
-        return job.attempts == attempt
-
-    return check
-
-
 async def _run(state: WorkerState, saq_job: Job, job_id: str) -> str:
-    try:
-        job = await state.store.transition(
-            job_id, JobStatus.running, expect=CLAIMABLE, where=claimable(saq_job.attempts),
-            attempts=saq_job.attempts, started_at=datetime.now(UTC), stage=None, progress=0.0, error=None,
-        )
-    except (IllegalTransition, JobNotFound) as exc:
-        log.info("job not run: %s", exc)
+    job = await lifecycle.claim(state.store, job_id, saq_job.attempts)
+    if job is None:
         return "skipped"
-    log_transition(job_id, JobStatus.running, attempt=saq_job.attempts)
     ctx = WorkerJobContext(job_id, state.settings.data_dir, state.store, state.pool)
     request = GroundRequest(scene_id=job.scene_id, query=job.query, options=job.options)
     started = time.perf_counter()
@@ -151,8 +125,7 @@ async def _supervise(state: WorkerState, saq_job: Job, ctx: WorkerJobContext, re
                 finished, _ = await asyncio.wait({task}, timeout=interval)
                 if finished:
                     return task.result()
-                current = await state.store.get(ctx.job_id)
-                if current.status != JobStatus.running or current.attempts != saq_job.attempts:
+                if not await lifecycle.still_owns(state.store, ctx.job_id, saq_job.attempts):
                     raise Superseded(f"job {ctx.job_id} attempt {saq_job.attempts} was taken over")
                 await saq_job.update()
                 if await state.store.cancel_requested(ctx.job_id):
@@ -168,12 +141,12 @@ async def _supervise(state: WorkerState, saq_job: Job, ctx: WorkerJobContext, re
 
 
 class _Finisher:
-    """The terminal (or requeue) transition of one attempt, with timings, accounting and its log line."""
+    """The terminal (or requeue) move of one attempt, with its timings and accounting."""
 
     def __init__(self, store: JobStore, ctx: WorkerJobContext, saq_job: Job, started: float, wait: Any) -> None:
         self.store = store
         self.ctx = ctx
-        self.saq_job = saq_job
+        self.attempt = saq_job.attempts
         self.started = started
         self.queue_wait_s = round(wait.total_seconds(), 4)
 
@@ -184,33 +157,20 @@ class _Finisher:
             await self.ctx.emit("result", data=fields["result"].model_dump(mode="json"))
         if "error" in fields:
             await self.ctx.emit("error", message=fields["error"].message, data=fields["error"].model_dump())
-        try:
-            await self.store.transition(
-                self.ctx.job_id, target, expect=RUNNING, where=owned_by(self.saq_job.attempts), message=message,
-                timings=timings, accounting=self.ctx.accounting, **fields,
-            )
-        except (IllegalTransition, JobNotFound) as exc:
-            log.warning("job outcome not recorded: %s", exc)
+        await lifecycle.finish(
+            self.store, self.ctx.job_id, self.attempt, target, elapsed_s=elapsed, message=message, timings=timings,
+            accounting=self.ctx.accounting, **fields,
+        )
         observe_job(target.value, elapsed, timings)
-        error = fields.get("error")
-        reason = error.code if error else None
-        log_transition(self.ctx.job_id, target, attempt=self.saq_job.attempts, elapsed_s=elapsed, reason=reason)
         return target.value
 
     async def fail(self, error: ErrorBody) -> str:
         return await self.finish(JobStatus.failed, message=error.message, error=error)
 
     async def requeue(self, message: str) -> None:
-        try:
-            await self.store.transition(
-                self.ctx.job_id, JobStatus.queued, expect=RUNNING, where=owned_by(self.saq_job.attempts),
-                message=message, stage=None, accounting=self.ctx.accounting,
-            )
-        except (IllegalTransition, JobNotFound) as exc:
-            log.warning("job requeue not recorded: %s", exc)
-        log_transition(
-            self.ctx.job_id, JobStatus.queued, attempt=self.saq_job.attempts,
-            elapsed_s=time.perf_counter() - self.started, reason=message,
+        await lifecycle.requeue(
+            self.store, self.ctx.job_id, self.attempt, message=message, elapsed_s=time.perf_counter() - self.started,
+            accounting=self.ctx.accounting,
         )
 
 
