@@ -64,13 +64,13 @@ bench-sim: $(STAMP)
 	$(BIN)/python -m tab_sim.bench
 
 bench-geometry: $(STAMP)
-	$(BIN)/python -m tab_geometry.bench
+	$(BIN)/python -m tab_eval.bench_geometry
 
 bench-vision: $(STAMP)
-	$(BIN)/python -m tab_vision.bench
+	$(BIN)/python -m tab_eval.bench_vision
 
 bench-vlm: $(STAMP)
-	$(BIN)/python -m tab_vlm.bench
+	$(BIN)/python -m tab_eval.bench_vlm
 
 bench: $(STAMP)
 	$(BIN)/python -m tab_eval bench $(ARGS)

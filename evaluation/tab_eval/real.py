@@ -35,10 +35,11 @@ from PIL import Image
 from tab_eval import box_instances, datasets, metrics
 from tab_eval.ablation import SIMULATOR_ENV
 from tab_eval.datasets import EvalQuery, GTIndex
+from tab_eval.real_scan import SCENE, SHARED_DATA
 from tab_eval.records import ResultRecord, read_results
 from tab_eval.runner import EvalConfig, run_eval
 from tab_eval.scoring import Scores, nr3d_correct, score
-from tab_eval.stack import REPO, dev_stack
+from tab_eval.stack import dev_stack
 from tab_eval.synthetic import clear_model_caches
 from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.readers import read_scene
@@ -48,8 +49,6 @@ from tab_schemas.agent import GroundOptions
 from tab_schemas.scene import SceneModel
 from tab_sim.vlm.language import parse_query
 
-SCENE = "scene0050_00"
-SHARED_DATA = REPO.parent / "shared" / "data"
 GT_FOLDER = "tab_gt"
 
 

@@ -13,10 +13,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from tab_eval import metrics
-from tab_geometry.bench import SCENE, SHARED, _register_real, write_oracle_masks
+from tab_eval.oracle_masks import write_oracle_masks
+from tab_eval.real_scan import SCENE, SHARED_DATA, Box, gt_boxes, register_in_place
 from tab_geometry.service import GeometryService
 from tab_scenes.proposals import load_proposals, snap
 from tab_schemas.geometry import BBoxRequest, ReconstructRequest
@@ -28,14 +27,13 @@ PROPOSAL_FILES = (
 )
 
 
-def _targets() -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    queries = json.loads((SHARED / "language" / SCENE / f"scanrefer_val_{SCENE}.json").read_text())
+def _targets() -> dict[int, Box]:
+    queries = json.loads((SHARED_DATA / "language" / SCENE / f"scanrefer_val_{SCENE}.json").read_text())
     ids = {int(q["object_id"]) for q in queries}
-    objs = json.loads((SHARED / "scannet-gt" / SCENE / "objects_gt_aabb.json").read_text())["objects"]
-    return {o["id"]: (np.array(o["min"]), np.array(o["max"])) for o in objs if o["id"] in ids}
+    return {oid: box for oid, box in gt_boxes().items() if oid in ids}
 
 
-def reconstruct(root: Path, targets: dict[int, tuple[np.ndarray, np.ndarray]]) -> dict[int, list[float] | None]:
+def reconstruct(root: Path, targets: dict[int, Box]) -> dict[int, list[float] | None]:
     svc = GeometryService(root)
     masks = write_oracle_masks(root, svc, SCENE, targets, dilate_px=8)
     out: dict[int, list[float] | None] = {}
@@ -52,14 +50,14 @@ def _stats(prefix: str, ious: list[float | None]) -> dict[str, float]:
             f"{prefix}_mean_iou": metrics.mean_iou(ious)}
 
 
-def evaluate(boxes: dict[int, list[float] | None], targets: dict[int, tuple[np.ndarray, np.ndarray]],
+def evaluate(boxes: dict[int, list[float] | None], targets: dict[int, Box],
              files: tuple[str, ...] = PROPOSAL_FILES) -> dict[str, float | int]:
     """Per proposal file: both boxes' scores against GT, and how often snapping changed the box."""
     gt = {oid: [*((lo + hi) / 2), *(hi - lo)] for oid, (lo, hi) in targets.items()}
     raw = [None if boxes[o] is None else metrics.iou_3d(boxes[o], gt[o]) for o in sorted(boxes)]
     result: dict[str, float | int] = {"objects": len(boxes), **_stats("reconstructed", raw)}
     for name in files:
-        proposals = load_proposals(SHARED / "scannet-gt" / SCENE / name)
+        proposals = load_proposals(SHARED_DATA / "scannet-gt" / SCENE / name)
         snapped: list[float | None] = []
         changed = 0
         for oid in sorted(boxes):
@@ -74,13 +72,13 @@ def evaluate(boxes: dict[int, list[float] | None], targets: dict[int, tuple[np.n
 
 
 def main() -> int:
-    if not (SHARED / "scannet-frames" / SCENE).is_dir():
+    if not (SHARED_DATA / "scannet-frames" / SCENE).is_dir():
         print(json.dumps({"skipped": "no ../shared/data"}))
         return 0
     targets = _targets()
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        _register_real(root)
+        register_in_place(root)
         boxes = reconstruct(root, targets)
     print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in evaluate(boxes, targets).items()}))
     return 0

@@ -11,8 +11,9 @@ WORKDIR /app
 COPY requirements/lock.txt requirements/lock.txt
 COPY shared/schemas shared/schemas
 COPY shared/common shared/common
+COPY shared/scenes shared/scenes
 COPY services/vlm-proxy services/vlm-proxy
-RUN pip install -c requirements/lock.txt ./shared/schemas ./shared/common "./services/vlm-proxy${EXTRAS:+[$EXTRAS]}"
+RUN pip install -c requirements/lock.txt ./shared/schemas ./shared/common ./shared/scenes "./services/vlm-proxy${EXTRAS:+[$EXTRAS]}"
 USER tab:tab
 VOLUME ["/data", "/models"]
 EXPOSE 8003

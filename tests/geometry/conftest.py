@@ -8,15 +8,13 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
+from tab_eval.real_scan import SCENE as REAL_SCENE
+from tab_eval.real_scan import register_in_place
 from tab_geometry.config import Settings
 from tab_geometry.main import create_app
 from tab_geometry.service import GeometryService
-from tab_scenes.readers import read_scene
-from tab_scenes.store import save_scene
 from tests.geometry.scenes import write_scene
 from tests.utils.grants import grant_headers
-
-REAL_SCENE = "scene0050_00"
 
 
 @pytest.fixture(scope="session")
@@ -38,10 +36,7 @@ def client(analytic_root: Path) -> Iterator[TestClient]:
 def real_root(shared_data: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A data root whose `shared/` links to ../shared/data, with the real scan registered (frames read in place)."""
     root = tmp_path_factory.mktemp("geometry-real")
-    (root / "shared").symlink_to(shared_data)
-    scene = read_scene(shared_data, f"scannet-frames/{REAL_SCENE}", scene_id=REAL_SCENE)
-    frames = [f.model_copy(update={"color": f"shared/{f.color}", "depth": f"shared/{f.depth}"}) for f in scene.frames]
-    save_scene(root, scene.model_copy(update={"frames": frames, "source": f"shared/{scene.source}"}))
+    register_in_place(root, shared_data, REAL_SCENE)
     return root
 
 

@@ -12,7 +12,7 @@ import tab_geometry
 PACKAGE = Path(tab_geometry.__file__).parent
 WEB = {"fastapi", "starlette", "uvicorn", "httpx"}
 WEB_ALLOWED = {"main.py", "__main__.py"}
-PURE = ["camera", "scene_geometry", "fusion", "cleaning", "visibility", "boxes", "ply", "oracle", "depth_cache"]
+PURE = ["camera", "scene_geometry", "fusion", "cleaning", "visibility", "boxes", "ply", "depth_cache"]
 
 
 def _imported_roots(path: Path) -> set[str]:

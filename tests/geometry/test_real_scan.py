@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from tab_eval import real_scan
 from tab_eval.metrics import iou_3d
-from tab_geometry.bench import write_oracle_masks
+from tab_eval.oracle_masks import write_oracle_masks
 from tab_geometry.camera import project_points, transform_points
 from tab_geometry.service import GeometryService
 from tab_schemas.geometry import BBoxRequest, CentroidCompleteRequest, MaskedFrame, ReconstructRequest
@@ -21,8 +21,7 @@ OBJECTS = (8, 9, 10, 11, 28)
 
 @pytest.fixture(scope="module")
 def gt_boxes(shared_data: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    objs = json.loads((shared_data / "scannet-gt" / REAL_SCENE / "objects_gt_aabb.json").read_text())["objects"]
-    return {o["id"]: (np.array(o["min"]), np.array(o["max"])) for o in objs if o["id"] in OBJECTS}
+    return {oid: box for oid, box in real_scan.gt_boxes(shared_data, REAL_SCENE).items() if oid in OBJECTS}
 
 
 @pytest.fixture(scope="module")

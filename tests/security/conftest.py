@@ -13,12 +13,12 @@ from tab_agent.config import Settings as AgentSettings
 from tab_agent.main import create_app as agent_app
 from tab_geometry.config import Settings as GeometrySettings
 from tab_geometry.main import create_app as geometry_app
+from tab_sim.mini_scene import MINI_ID, build_mini_scene
 from tab_vision.config import Settings as VisionSettings
 from tab_vision.main import create_app as vision_app
 from tests.agent.helpers import api_client, isolated_settings
 from tests.geometry.scenes import write_scene
 from tests.utils.redis_server import RedisProcess
-from tests.vision.scenes import MINI_ID, build_mini_scene
 
 TOKEN = "test-service-token"
 

@@ -15,6 +15,7 @@ from fastapi import FastAPI
 
 from tab_geometry.config import Settings as GeometrySettings
 from tab_geometry.main import create_app as geometry_app
+from tab_sim.mini_scene import build_mini_scene
 from tab_sim.vlm.app import create_app as sim_app
 from tab_sim.vlm.config import SimVLMSettings
 from tab_vision.config import Settings as VisionSettings
@@ -24,7 +25,6 @@ from tab_vlm.config import Settings as VLMSettings
 from tab_vlm.main import create_app as vlm_app
 from tests.geometry.scenes import write_scene
 from tests.utils.fuzz import fuzz_operations
-from tests.vision.scenes import build_mini_scene
 
 
 def _app(service: str, root: Path) -> FastAPI:

@@ -8,11 +8,11 @@ from pathlib import Path
 
 from tab_scenes.store import load_scene, save_scene
 from tab_schemas.vision import SegmentRequest
+from tab_sim.mini_scene import MINI_ID, build_mini_scene
 from tab_vision.backends.oracle import OracleBackend, OracleConfig
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.config import Settings
 from tab_vision.service import VisionService
-from tests.vision.scenes import MINI_ID, build_mini_scene
 
 REQUEST = SegmentRequest(scene_id=MINI_ID, frames=[0, 1, 2], prompt="chair", threshold=0.0)
 

@@ -10,10 +10,10 @@ import httpx
 import pytest
 
 from tab_sim.checkpoints import save_vision_checkpoints
+from tab_sim.mini_scene import build_mini_scene
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.config import Settings
 from tab_vision.main import create_app
-from tests.vision.scenes import build_mini_scene
 
 AppFactory = Callable[..., AbstractAsyncContextManager[httpx.AsyncClient]]
 

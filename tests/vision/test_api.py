@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from tab_scenes.store import load_scene, save_scene
+from tab_sim.mini_scene import LAYOUT, MINI_ID, instance_map
 from tab_vision.config import Settings
 from tests.utils.grants import grant_headers
 from tests.vision.conftest import AppFactory
-from tests.vision.scenes import LAYOUT, MINI_ID, instance_map
 
 
 def _settings(root: Path, **kw: object) -> Settings:

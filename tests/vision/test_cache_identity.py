@@ -9,13 +9,13 @@ import pytest
 from safetensors.torch import load_file, save_file
 
 from tab_schemas.vision import PointPrompt, SegmentPointsRequest, SegmentRequest
+from tab_sim.mini_scene import MINI_ID
 from tab_vision.backends.hf import Sam3TextBackend
 from tab_vision.backends.loader import resolve_placement
 from tab_vision.backends.oracle import OracleBackend, OracleConfig
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.config import Settings
 from tab_vision.service import VisionService, frame_batches
-from tests.vision.scenes import MINI_ID
 
 
 @pytest.fixture

@@ -11,8 +11,8 @@ from pathlib import Path
 import cv2
 import pytest
 
+from tab_sim.mini_scene import MINI_ID
 from tab_vision.check import main
-from tests.vision.scenes import MINI_ID
 
 pytest_plugins = ["tests.utils.fake_hub"]
 

@@ -20,13 +20,13 @@ from transformers.models.sam3.modeling_sam3 import Sam3ImageSegmentationOutput
 
 from tab_scenes.store import load_scene
 from tab_schemas.vision import PointPrompt, SegmentPointsRequest
+from tab_sim.mini_scene import MINI_ID
 from tab_vision.backends.base import FrameInput, PointQuery
 from tab_vision.backends.hf import GroundingDinoBackend, Sam3TextBackend, SamBackend
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.config import Settings
 from tab_vision.service import VisionService
 from tests.vision.conftest import AppFactory
-from tests.vision.scenes import MINI_ID
 
 H, W = 240, 320
 

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from tab_scenes.store import load_scene
+from tab_sim.mini_scene import LAYOUT, MINI_ID, instance_map
 from tab_vision.backends.base import FrameInput, PointQuery
 from tab_vision.backends.oracle import OracleBackend, OracleConfig, match_class
-from tests.vision.scenes import LAYOUT, MINI_ID, instance_map
 
 
 def _frames(root: Path, *idx: int) -> list[FrameInput]:

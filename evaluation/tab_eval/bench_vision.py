@@ -1,6 +1,6 @@
-"""`python -m tab_vision.bench`: frames per second per backend through the service layer, and the cache's effect.
+"""`python -m tab_eval.bench_vision`: frames per second per backend through the service layer, and the cache's effect.
 
-Runs on a generated 1280x960 rectangle scene (tab_vision.demo_scene) with the oracle simulator and the tiny
+Runs on a generated 1280x960 rectangle scene (tab_sim.mini_scene) with the oracle simulator and the tiny
 random models, so the figures measure our overhead around a model (decoding, batching, post-processing, mask
 PNG encoding, cache I/O), not a real model's speed. The last stdout line is one JSON object.
 """
@@ -16,9 +16,9 @@ from pathlib import Path
 
 from tab_schemas.vision import DetectRequest, PointPrompt, SegmentPointsRequest, SegmentRequest
 from tab_sim.checkpoints import save_vision_checkpoints
+from tab_sim.mini_scene import LAYOUT, build_mini_scene
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.config import Settings
-from tab_vision.demo_scene import LAYOUT, build_mini_scene
 from tab_vision.service import VisionService
 
 SCENE = "bench0000_00"
@@ -94,7 +94,7 @@ def main() -> None:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="tab-vision-bench-") as tmp:
         result = run(args.frames, args.model_frames, args.batch_size, Path(tmp))
-    print(json.dumps(result))  # noqa: T201 - script output
+    print(json.dumps(result))
 
 
 if __name__ == "__main__":

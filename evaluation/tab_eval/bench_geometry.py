@@ -1,9 +1,9 @@
-"""`python -m tab_geometry.bench`: time the service's reconstruct and centroid-complete; last stdout line is JSON.
+"""`python -m tab_eval.bench_geometry`: time the service's reconstruct and centroid-complete; last stdout line is JSON.
 
-Uses the real scan in ../shared/data when present (oracle masks of the ottoman from its ground-truth box, dilated by
-8 px), else (or with `--synthetic`) a 300-frame clean synthetic scene from tab_sim.generate (generated first, a few
-minutes) and its most-seen object. Timings are of `GeometryService` methods, as the routes run them.
-Keys say whether the depth cache was cold (first decode of each frame) or warm.
+Uses the real scan in ../shared/data when present (`tab_eval.real_scan`; oracle masks of the ottoman from its
+ground-truth box, dilated by 8 px), else (or with `--synthetic`) a 300-frame clean synthetic scene from
+tab_sim.generate (generated first, a few minutes) and its most-seen object. Timings are of `GeometryService`
+methods, as the routes run them. Keys say whether the depth cache was cold (first decode of each frame) or warm.
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeVar
 
-import cv2
 import numpy as np
 
 from tab_eval.metrics import iou_3d
-from tab_geometry.oracle import box_masks
+from tab_eval.oracle_masks import write_oracle_masks
+from tab_eval.real_scan import SCENE, SHARED_DATA, Box, gt_boxes, register_in_place
 from tab_geometry.service import GeometryService
 from tab_scenes.groundtruth import load_ground_truth
 from tab_scenes.readers import read_scene
@@ -37,8 +37,6 @@ from tab_sim.generate import generate_scene
 
 T = TypeVar("T")
 R = TypeVar("R")
-SHARED = Path(__file__).resolve().parents[3].parent / "shared" / "data"
-SCENE = "scene0050_00"
 OBJECTS = (8, 9, 10, 11, 28)
 SYNTH_SCENE, SYNTH_SEED, SYNTH_FRAMES = "bench_synth", 5, 300
 OPTION_SETS: dict[str, dict[str, object]] = {
@@ -56,46 +54,13 @@ OPTION_SETS: dict[str, dict[str, object]] = {
 }
 
 
-def _register_real(root: Path) -> None:
-    (root / "shared").symlink_to(SHARED)
-    scene = read_scene(SHARED, f"scannet-frames/{SCENE}", scene_id=SCENE)
-    frames = [f.model_copy(update={"color": f"shared/{f.color}", "depth": f"shared/{f.depth}"}) for f in scene.frames]
-    save_scene(root, scene.model_copy(update={"frames": frames, "source": f"shared/{scene.source}"}))
-
-
-def _register_synthetic(root: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+def _register_synthetic(root: Path) -> dict[int, Box]:
     """Generate and register a 300-frame clean synthetic scene; its non-structural objects' boxes."""
     folder = generate_scene(root / "scenes", SYNTH_SCENE, seed=SYNTH_SEED, num_frames=SYNTH_FRAMES)
     scene = read_scene(root, folder.relative_to(root).as_posix(), scene_id=SYNTH_SCENE)
     save_scene(root, scene)
     objs = [o for o in load_ground_truth(root, scene).objects if not o.structural]
     return {o.id: (np.array(o.center) - np.array(o.size) / 2, np.array(o.center) + np.array(o.size) / 2) for o in objs}
-
-
-def _gt_boxes() -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    objs = json.loads((SHARED / "scannet-gt" / SCENE / "objects_gt_aabb.json").read_text())["objects"]
-    return {o["id"]: (np.array(o["min"]), np.array(o["max"])) for o in objs}
-
-
-def write_oracle_masks(
-    root: Path, svc: GeometryService, scene_id: str, boxes: dict[int, tuple[np.ndarray, np.ndarray]], dilate_px: int,
-    min_pixels: int = 800,
-) -> dict[int, list[MaskedFrame]]:
-    """Write oracle masks (dilated by `dilate_px`) of each box in every frame where it covers `min_pixels` pixels."""
-    scene, geom = svc.scene(scene_id)
-    out: dict[int, list[MaskedFrame]] = {oid: [] for oid in boxes}
-    for f in scene.valid_frames:
-        depth = svc.depth_m(scene, f)
-        camera, c2w = geom.camera(f.index), geom.aligned_c2w(f.index)
-        masks = box_masks(depth, camera, c2w, list(boxes.values()), dilate_px=dilate_px)
-        for oid, mask in zip(boxes, masks, strict=True):
-            if np.count_nonzero(mask) < min_pixels:
-                continue
-            ref = f"oracle/{scene_id}/{oid}/{f.index:05d}.png"
-            (root / ref).parent.mkdir(parents=True, exist_ok=True)
-            cv2.imwrite(str(root / ref), mask)
-            out[oid].append(MaskedFrame(frame=f.index, mask=ref))
-    return out
 
 
 def _timed(fn: Callable[[R], T], arg: R) -> tuple[T, float]:
@@ -108,9 +73,9 @@ def run(root: Path, real: bool) -> dict[str, object]:
     """Time the operations on the real scan (the ottoman, object 11) or, without it, a synthetic scene's most-seen
     object; on the real scan also compare the option sets' IoU."""
     if real:
-        _register_real(root)
+        register_in_place(root)
         scene_id = SCENE
-        boxes = {oid: box for oid, box in _gt_boxes().items() if oid in OBJECTS}
+        boxes = {oid: box for oid, box in gt_boxes().items() if oid in OBJECTS}
     else:
         scene_id = SYNTH_SCENE
         boxes = _register_synthetic(root)
@@ -144,7 +109,7 @@ def run(root: Path, real: bool) -> dict[str, object]:
 
 
 def _option_ious(
-    svc: GeometryService, masks: dict[int, list[MaskedFrame]], boxes: dict[int, tuple[np.ndarray, np.ndarray]]
+    svc: GeometryService, masks: dict[int, list[MaskedFrame]], boxes: dict[int, Box]
 ) -> dict[str, dict[str, float]]:
     """IoU per real-scan object and option set, from the 8 px spilled oracle masks."""
     ious: dict[str, dict[str, float]] = {}
@@ -164,7 +129,7 @@ def _option_ious(
 
 
 def main() -> None:
-    real = (SHARED / "scannet-frames" / SCENE).is_dir() and "--synthetic" not in sys.argv
+    real = (SHARED_DATA / "scannet-frames" / SCENE).is_dir() and "--synthetic" not in sys.argv
     with tempfile.TemporaryDirectory(prefix="tab-geometry-bench-") as tmp:
         result = run(Path(tmp), real)
     sys.stdout.write(json.dumps(result) + "\n")

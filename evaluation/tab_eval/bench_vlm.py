@@ -1,4 +1,4 @@
-"""`python -m tab_vlm.bench`: the proxy's own overhead per call and the speed-up of bounded batch concurrency.
+"""`python -m tab_eval.bench_vlm`: the proxy's own overhead per call and the speed-up of bounded batch concurrency.
 
 Both are measured against the simulated VLM running as a separate process (so its work never shares our GIL):
 overhead = wall time of a one-frame /v1/score request through the proxy app minus the time spent waiting for the

@@ -1,16 +1,22 @@
 """Oracle masks from ground-truth boxes: what a perfect segmenter would return, optionally with boundary spill.
 
-Used by the benchmark and the real-scan tests (the reference notes' `oracle_recon.py` protocol, section 4.3).
+A test double of the segmenter for the geometry benchmark, the snap evaluation and the real-scan tests (the
+reference notes' `oracle_recon.py` protocol, section 4.3); it lives outside the geometry service, which never
+sees ground truth.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
 
+from tab_eval.real_scan import Box
 from tab_geometry.scene_geometry import CameraPair
+from tab_geometry.service import GeometryService
+from tab_schemas.geometry import MaskedFrame
 
 
 def box_masks(
@@ -52,4 +58,25 @@ def box_masks(
     return masks
 
 
-__all__ = ["box_masks"]
+def write_oracle_masks(
+    root: Path, svc: GeometryService, scene_id: str, boxes: dict[int, Box], dilate_px: int,
+    min_pixels: int = 800,
+) -> dict[int, list[MaskedFrame]]:
+    """Write oracle masks (dilated by `dilate_px`) of each box in every frame where it covers `min_pixels` pixels."""
+    scene, geom = svc.scene(scene_id)
+    out: dict[int, list[MaskedFrame]] = {oid: [] for oid in boxes}
+    for f in scene.valid_frames:
+        depth = svc.depth_m(scene, f)
+        camera, c2w = geom.camera(f.index), geom.aligned_c2w(f.index)
+        masks = box_masks(depth, camera, c2w, list(boxes.values()), dilate_px=dilate_px)
+        for oid, mask in zip(boxes, masks, strict=True):
+            if np.count_nonzero(mask) < min_pixels:
+                continue
+            ref = f"oracle/{scene_id}/{oid}/{f.index:05d}.png"
+            (root / ref).parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(root / ref), mask)
+            out[oid].append(MaskedFrame(frame=f.index, mask=ref))
+    return out
+
+
+__all__ = ["box_masks", "write_oracle_masks"]
