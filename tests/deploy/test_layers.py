@@ -21,18 +21,21 @@ def _installed(service: Path) -> set[str]:
     return {pkg.name for src in copied for pkg in (REPO / src).glob("tab_*") if pkg.is_dir()}
 
 
+def _imports(path: Path) -> set[str]:
+    """Every module `path` imports by absolute name, anywhere in it (function-level imports included)."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
 def _our_imports(package: Path) -> dict[str, set[str]]:
-    """Top-level names of our packages each module imports anywhere (function-level imports included)."""
-    found: dict[str, set[str]] = {}
-    for path in package.rglob("*.py"):
-        roots = set()
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                roots |= {a.name.split(".")[0] for a in node.names}
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                roots.add(node.module.split(".")[0])
-        found[str(path.relative_to(REPO))] = {r for r in roots if OURS.match(r)}
-    return found
+    """Top-level names of our packages each module of `package` imports."""
+    return {str(path.relative_to(REPO)): {n.split(".")[0] for n in _imports(path) if OURS.match(n.split(".")[0])}
+            for path in package.rglob("*.py")}
 
 
 @pytest.mark.parametrize("service", SERVICES, ids=lambda p: p.name)
@@ -42,3 +45,25 @@ def test_a_service_imports_only_what_its_image_installs(service: Path) -> None:
     (package,) = [p for p in service.glob("tab_*") if p.is_dir()]
     strays = {module: sorted(roots - installed) for module, roots in _our_imports(package).items() if roots - installed}
     assert strays == {}, f"{service.name} image installs {sorted(installed)}"
+
+
+#: Inside the agent, which layer may not import which: the API and the jobs layer never the worker or the
+#: pipeline; the clients never the pipeline (the pipeline uses them, not the other way round).
+AGENT_FORBIDDEN = {
+    "api": {"worker", "pipeline"},
+    "jobs": {"worker", "pipeline", "api", "clients"},
+    "clients": {"pipeline", "worker", "api", "jobs"},
+    "pipeline": {"worker", "api", "jobs"},
+}
+
+
+@pytest.mark.parametrize("layer", sorted(AGENT_FORBIDDEN))
+def test_agent_layers_do_not_reach_across(layer: str) -> None:
+    package = REPO / "services" / "agent" / "tab_agent" / layer
+    reached = {}
+    for path in package.rglob("*.py"):
+        bad = sorted(n for n in _imports(path) if n.split(".")[:1] == ["tab_agent"]
+                     and n.split(".")[1:2] and n.split(".")[1] in AGENT_FORBIDDEN[layer])
+        if bad:
+            reached[str(path.relative_to(package))] = bad
+    assert reached == {}

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TypeVar
 
 import httpx
@@ -19,12 +20,26 @@ from pydantic import BaseModel, ValidationError
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception, wait_exponential_jitter
 
 from tab_agent.clients.replicas import Replica, ReplicaSet
-from tab_agent.pipeline.api import CallHook, CallRecord, ToolCallError
+from tab_agent.errors import ToolCallError
 from tab_common.logging import JOB_ID_HEADER
 
 T = TypeVar("T", bound=BaseModel)
 
 
+@dataclass(frozen=True)
+class CallRecord:
+    """What one logical call cost: HTTP attempts (retries on another replica or after backoff) and latency."""
+
+    service: str
+    path: str
+    ok: bool
+    status: int | None
+    attempts: int
+    latency_ms: float
+    response: BaseModel | None
+
+
+CallHook = Callable[[CallRecord], None]
 AuthHeaders = Callable[[str | None], dict[str, str]]
 
 

@@ -1,38 +1,25 @@
 """The seam between the job worker and the Think-Act-Build pipeline.
 
 The worker builds a `JobContext` for each job (event publishing, cancellation, HTTP clients of the tool
-services) and awaits `tab_agent.pipeline.run_grounding(request, ctx)`; the pipeline never touches Redis.
+services) and awaits `tab_agent.pipeline.run_grounding(request, ctx)`; the pipeline never touches Redis. The
+exceptions are `tab_agent.errors`'s and the call records the clients' (`tab_agent.clients.http`), re-exported here
+for the pipeline's modules.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from pydantic import BaseModel
 
+from tab_agent.clients.http import CallHook, CallRecord
+from tab_agent.errors import JobCancelled, PipelineFailure, ToolCallError
+
 if TYPE_CHECKING:
     from tab_schemas.agent import JobAccounting
 
 T = TypeVar("T", bound=BaseModel)
-
-
-@dataclass(frozen=True)
-class CallRecord:
-    """What one logical call cost: HTTP attempts (retries on another replica or after backoff) and latency."""
-
-    service: str
-    path: str
-    ok: bool
-    status: int | None
-    attempts: int
-    latency_ms: float
-    response: BaseModel | None
-
-
-CallHook = Callable[[CallRecord], None]
 
 
 class ToolServiceClient(Protocol):
@@ -80,36 +67,6 @@ class JobContext(Protocol):
         """Persist the job's accounting and stage timings so far (the pipeline's `Meter` is their only source),
         so that GET /v1/jobs/{id} shows them live while the job runs."""
         ...
-
-
-class ToolCallError(Exception):
-    """A tool service answered an error envelope or could not be reached after retries."""
-
-    def __init__(self, service: str, path: str, status: int | None, code: str, message: str) -> None:
-        super().__init__(f"{service}{path}: {status} {code}: {message}")
-        self.service = service
-        self.path = path
-        self.status = status
-        self.code = code
-        self.message = message
-
-    @property
-    def retryable(self) -> bool:
-        return self.status is None or self.status in (429, 502, 503, 504)
-
-
-class JobCancelled(Exception):
-    """The job was cancelled through the API while it ran."""
-
-
-class PipelineFailure(Exception):
-    """The method could not produce a box; `code` is the job's machine-readable failure reason."""
-
-    def __init__(self, code: str, message: str, details: dict[str, Any] | None = None) -> None:
-        super().__init__(message)
-        self.code = code
-        self.message = message
-        self.details = details
 
 
 __all__ = [

@@ -6,8 +6,8 @@ from pathlib import Path
 from typing import Any
 
 from tab_agent.clients.tools import BoundToolClients, ToolClientPool
+from tab_agent.errors import JobCancelled
 from tab_agent.jobs.store import JobStore
-from tab_agent.pipeline.api import JobCancelled
 from tab_schemas.agent import JobAccounting
 
 

@@ -24,10 +24,11 @@ from saq import Job
 
 from tab_agent.clients.tools import ToolClientPool
 from tab_agent.config import Settings
+from tab_agent.errors import JobCancelled, PipelineFailure, ToolCallError
 from tab_agent.jobs import lifecycle
 from tab_agent.jobs.store import JobStore
 from tab_agent.metrics import observe_job
-from tab_agent.pipeline.api import JobCancelled, JobContext, PipelineFailure, ToolCallError
+from tab_agent.pipeline.api import JobContext
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes
 from tab_common.logging import job_id_var
