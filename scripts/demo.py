@@ -17,17 +17,13 @@ from pathlib import Path
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))
-
-from devstack import DEFAULT_PORTS, DevStack, free_port  # noqa: E402
-
-from tab_client import ApiError, Client, Job  # noqa: E402
-from tab_eval.metrics import iou_3d  # noqa: E402
-from tab_schemas.agent import JobEvent, JobPublic  # noqa: E402
-from tab_schemas.groundtruth import GroundTruth, ReferringQuery  # noqa: E402
-from tab_sim.generate import generate_scene  # noqa: E402
-from tab_sim.sensor import SensorConfig  # noqa: E402
+from tab_client import ApiError, Client, Job
+from tab_eval.metrics import iou_3d
+from tab_eval.stack import REPO, devstack_module
+from tab_schemas.agent import JobEvent, JobPublic
+from tab_schemas.groundtruth import GroundTruth, ReferringQuery
+from tab_sim.generate import generate_scene
+from tab_sim.sensor import SensorConfig
 
 SCENE_ID = "demo_synth300"
 SEED = 7
@@ -81,8 +77,10 @@ def main() -> int:
                   "simulated VLM (tab_sim.vlm) perceive only the frames they are shown and err like models "
                   "(docs/simulators.md).")
     # its own state folder and free ports (TAB_DEV_<NAME>_PORT pins one), so a running `make up` is left alone
-    ports = {name: int(os.environ.get(f"TAB_DEV_{name.upper()}_PORT") or free_port()) for name in DEFAULT_PORTS}
-    stack = DevStack(REPO / "var" / "demo-stack", data_dir, ports)
+    devstack = devstack_module()
+    ports = {name: int(os.environ.get(f"TAB_DEV_{name.upper()}_PORT") or devstack.free_port())
+             for name in devstack.DEFAULT_PORTS}
+    stack = devstack.DevStack(REPO / "var" / "demo-stack", data_dir, ports)
     console.print("starting the stack (redis, simulated VLM, vision, geometry, vlm-proxy, agent api + worker) ...")
     try:
         stack.start()

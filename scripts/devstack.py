@@ -1,7 +1,8 @@
 """Run the whole stack locally without Docker: Redis, simulated VLM, vision (oracle), geometry, vlm-proxy,
 agent-api and one agent-worker, each in its own process group, logs in var/log/, state in var/run/devstack.json.
 
-`python scripts/devstack.py up|down|status`; importable as `DevStack(root, data_dir, ports)` for tests.
+`python scripts/devstack.py up|down|status`; `DevStack(root, data_dir, ports)` for the demo, the
+evaluation and tests, which load this file through `tab_eval.stack.devstack_module()`.
 """
 
 from __future__ import annotations

@@ -24,7 +24,8 @@ class StackUnavailable(RuntimeError):
 
 
 def devstack_module() -> ModuleType:
-    """scripts/devstack.py, loaded by path (scripts/ is not a package)."""
+    """scripts/devstack.py, loaded by path (scripts/ is not a package): the one way the demo, the evaluation and
+    the tests reach it, whatever the current directory and `sys.path`."""
     if not DEVSTACK.is_file():
         raise StackUnavailable(f"{DEVSTACK} not found")
     if "tab_devstack" in sys.modules:

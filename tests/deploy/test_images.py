@@ -30,7 +30,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from scripts.devstack import free_port
+from tab_eval.stack import devstack_module
 from tests.utils.redis_server import RedisProcess
 
 REPO = Path(__file__).resolve().parents[2]
@@ -170,7 +170,7 @@ def _cases(port: int) -> dict[str, Case]:
 @pytest.fixture
 def sim_vlm(tmp_path: Path) -> Iterator[str]:
     """The simulated VLM from the dev environment, as the upstream of the vlm-proxy case."""
-    port = free_port()
+    port = devstack_module().free_port()
     proc = subprocess.Popen([sys.executable, "-m", "tab_sim.vlm", "--port", str(port), "--data-dir", str(tmp_path)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     url = f"http://127.0.0.1:{port}"
@@ -225,7 +225,7 @@ SERVICES = [
 @pytest.mark.parametrize("service", SERVICES)
 def test_image_installs_and_serves(service: str, tmp_path: Path, redis_server: RedisProcess,
                                    image_venvs: dict[str, Path], request: pytest.FixtureRequest) -> None:
-    port = free_port()
+    port = devstack_module().free_port()
     case = _cases(port)[service]
     venv = image_venvs[case.dockerfile]
     data = tmp_path / "data"

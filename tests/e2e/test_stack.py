@@ -6,15 +6,13 @@ from __future__ import annotations
 import importlib.util
 import json
 import os
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
 
-REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO / "scripts"))
+from tab_eval.stack import devstack_module
 
 pytestmark = pytest.mark.e2e
 
@@ -25,11 +23,11 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[object]:
         importlib.import_module("tab_agent.pipeline"), "run_grounding"
     ):
         pytest.skip("the grounding pipeline (tab_agent.pipeline.run_grounding) has not landed yet")
-    from devstack import DevStack, free_port
+    devstack = devstack_module()
 
     root = tmp_path_factory.mktemp("stack")
     names = ("redis", "simvlm", "vision", "geometry", "vlm", "agent")
-    stack = DevStack(root, root / "data", {n: free_port() for n in names})
+    stack = devstack.DevStack(root, root / "data", {n: devstack.free_port() for n in names})
     stack.start(timeout_s=120)
     yield stack
     pids = [e["pid"] for e in json.loads(stack.state_file.read_text()).values()]

@@ -7,14 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tab_scenes.boxes import iou_3d_many
 from tab_schemas.scene import SceneModel
 from tests.scenes.fusion import fused_boxes
-
-
-def _box_iou(a_min: np.ndarray, a_max: np.ndarray, b_min: np.ndarray, b_max: np.ndarray) -> float:
-    inter = np.prod(np.clip(np.minimum(a_max, b_max) - np.maximum(a_min, b_min), 0, None))
-    union = np.prod(a_max - a_min) + np.prod(b_max - b_min) - inter
-    return float(inter / union)
 
 
 def test_fused_gt_masked_depth_reproduces_every_box(synthetic_root: Path, synth_clean: SceneModel) -> None:
@@ -26,6 +21,7 @@ def test_fused_gt_masked_depth_reproduces_every_box(synthetic_root: Path, synth_
             continue
         c, s = np.array(obj["center"]), np.array(obj["size"])
         assert obj["id"] in fused, f"{obj['label']} {obj['id']} never seen"
-        checked[f"{obj['label']}#{obj['id']}"] = _box_iou(c - s / 2, c + s / 2, *fused[obj["id"]])
+        lo, hi = fused[obj["id"]]
+        checked[f"{obj['label']}#{obj['id']}"] = float(iou_3d_many([*c, *s], [[*(lo + hi) / 2, *(hi - lo)]])[0])
     assert len(checked) >= 10
     assert min(checked.values()) >= 0.95, {k: round(v, 3) for k, v in checked.items() if v < 0.95}

@@ -15,8 +15,8 @@ from typing import Any
 import httpx
 import pytest
 
-from scripts.devstack import free_port, redis_command
 from tab_agent.main import create_app
+from tab_eval.stack import devstack_module
 from tab_geometry.config import Settings as GeometrySettings
 from tab_geometry.main import create_app as geometry_app
 from tab_vision.config import Settings as VisionSettings
@@ -86,8 +86,8 @@ async def test_event_streams_have_their_own_pool_and_a_bound(redis_server: Redis
 
 async def test_redis_outage_is_503_with_retry_after_and_aof_keeps_jobs(data_root: Path, tmp_path: Path) -> None:
     """The local stack's Redis (devstack's command, AOF on): down -> 503s; restarted -> the job is still there."""
-    port = free_port()
-    command = redis_command(port, tmp_path / "redis")
+    port = devstack_module().free_port()
+    command = devstack_module().redis_command(port, tmp_path / "redis")
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     redis = RedisProcess(port, proc)
     try:

@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from scripts.devstack import free_port, redis_binary
+from tab_eval.stack import devstack_module
 
 
 @dataclass
@@ -29,9 +29,10 @@ class RedisProcess:
 
 
 def start_redis(workdir: Path) -> RedisProcess:
-    port = free_port()
+    devstack = devstack_module()
+    port = devstack.free_port()
     proc = subprocess.Popen(
-        [redis_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
+        [devstack.redis_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "", "--appendonly", "no",
          "--dir", str(workdir)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )

@@ -3,10 +3,8 @@ client, CLI and viewer tests so the stack starts and the pipeline runs once."""
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
-import sys
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,6 +12,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tab_eval.stack import devstack_module
 from tests.utils.synthetic import _copy_tree, cached_scene_folder
 
 REPO = Path(__file__).resolve().parents[2]
@@ -76,8 +75,7 @@ class DemoStack:
 @pytest.fixture(scope="session")
 def demo_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoStack]:
     """Start the stack, register the synthetic scene by uploading its folder, ground one query and follow it."""
-    sys.path.insert(0, str(REPO / "scripts"))
-    devstack = importlib.import_module("devstack")
+    devstack = devstack_module()
     from tab_client import Client
 
     root = tmp_path_factory.mktemp("demo-stack")

@@ -6,7 +6,8 @@ Fixtures:
   synth_clean     SceneModel of scene "synth_clean": clean sensor, CLEAN_FRAMES frames, seed CLEAN_SEED.
   synth_noisy     SceneModel of scene "synth_noisy": `SensorConfig.noisy()`, NOISY_FRAMES frames.
 Helper:
-  make_scene(data_root, scene_id, *, seed, num_frames, sensor) -> SceneModel  (generate, copy in, register)
+  register_synthetic_scene(data_root, scene_id, *, seed, num_frames, sensor) -> SceneModel  (generate, copy in,
+  register)
 
 Generated folders are cached under `<repo>/var/test-cache/<key>/`, keyed on the generator's source code and
 the parameters, so local reruns skip rendering (CI starts without the cache and renders once).
@@ -69,12 +70,15 @@ def _copy_tree(src: Path, dst: Path) -> None:
     shutil.copytree(src, dst, copy_function=link_or_copy, dirs_exist_ok=True)
 
 
-def make_scene(data_root: Path, scene_id: str, *, seed: int, num_frames: int = 60,
-               sensor: SensorConfig | None = None) -> SceneModel:
-    """Generate (or reuse from the cache) a synthetic scene, place it at `scenes/<id>/` and register it."""
+def register_synthetic_scene(data_root: Path, scene_id: str, *, seed: int, num_frames: int = 60,
+                             sensor: SensorConfig | None = None, with_ground_truth: bool = False) -> SceneModel:
+    """Generate (or reuse from the cache) a synthetic scene, place it at `scenes/<id>/` and register it (with its
+    `gt/` folder as the record's ground truth when `with_ground_truth`). Files are hard links into the cache:
+    replace a file (unlink, then write) rather than writing into it."""
     src = cached_scene_folder(scene_id, seed=seed, num_frames=num_frames, sensor=sensor)
     _copy_tree(src, data_root / "scenes" / scene_id)
-    scene = read_scene(data_root, f"scenes/{scene_id}")
+    gt = f"scenes/{scene_id}/gt" if with_ground_truth else None
+    scene = read_scene(data_root, f"scenes/{scene_id}", ground_truth=gt)
     save_scene(data_root, scene)
     return scene
 
@@ -83,8 +87,8 @@ def make_scene(data_root: Path, scene_id: str, *, seed: int, num_frames: int = 6
 def synthetic_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A session data root with the registered scenes `synth_clean` and `synth_noisy`."""
     root = tmp_path_factory.mktemp("synthetic_root")
-    make_scene(root, SYNTH_CLEAN, seed=CLEAN_SEED, num_frames=CLEAN_FRAMES, sensor=SensorConfig.clean())
-    make_scene(root, SYNTH_NOISY, seed=NOISY_SEED, num_frames=NOISY_FRAMES, sensor=SensorConfig.noisy())
+    register_synthetic_scene(root, SYNTH_CLEAN, seed=CLEAN_SEED, num_frames=CLEAN_FRAMES, sensor=SensorConfig.clean())
+    register_synthetic_scene(root, SYNTH_NOISY, seed=NOISY_SEED, num_frames=NOISY_FRAMES, sensor=SensorConfig.noisy())
     return root
 
 

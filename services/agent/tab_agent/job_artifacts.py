@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from tab_common.artifacts import resolve_ref
+from tab_common.artifacts import job_ref, resolve_ref
 from tab_common.errors import NotFound
 from tab_schemas.agent import JobArtifact
 
 
 def job_dir(data_root: Path, job_id: str) -> Path:
-    return data_root / "jobs" / job_id
+    return data_root / job_ref(job_id)
 
 
 def list_artifacts(data_root: Path, job_id: str) -> list[JobArtifact]:
@@ -27,7 +27,7 @@ def list_artifacts(data_root: Path, job_id: str) -> list[JobArtifact]:
 
 def artifact_path(data_root: Path, job_id: str, name: str) -> Path:
     """The file `name` of the job; refuses '..', absolute names and symlinks out of the job folder."""
-    path = resolve_ref(data_root, f"jobs/{job_id}/{name}", must_exist=False)
+    path = resolve_ref(data_root, job_ref(job_id, name), must_exist=False)
     if job_dir(data_root, job_id).resolve() not in path.parents or not path.is_file():
         raise NotFound(f"artifact not found: {name}", code="artifact_not_found", details={"name": name})
     return path

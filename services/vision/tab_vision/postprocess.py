@@ -1,5 +1,7 @@
 """De-duplication of overlapping instances (greedy NMS by mask or box IoU); the reference code did none.
 
+Box IoU is `tab_scenes.boxes.iou_xyxy_matrix`, the project's one.
+
 Pure numpy; IoU of masks is computed on a strided copy (long side <= `max_side` px), which changes IoU by a
 fraction of a percent on object-sized masks and keeps the cost independent of the image resolution.
 """
@@ -20,18 +22,6 @@ def mask_iou_matrix(masks: np.ndarray, max_side: int = 256) -> np.ndarray:
     return np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
 
 
-def box_iou_matrix(boxes: np.ndarray) -> np.ndarray:
-    """(K, K) IoU of (K, 4) xyxy boxes."""
-    x1 = np.maximum(boxes[:, None, 0], boxes[None, :, 0])
-    y1 = np.maximum(boxes[:, None, 1], boxes[None, :, 1])
-    x2 = np.minimum(boxes[:, None, 2], boxes[None, :, 2])
-    y2 = np.minimum(boxes[:, None, 3], boxes[None, :, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area = (boxes[:, 2] - boxes[:, 0]).clip(0) * (boxes[:, 3] - boxes[:, 1]).clip(0)
-    union = area[:, None] + area[None, :] - inter
-    return np.divide(inter, union, out=np.zeros_like(inter, dtype=np.float64), where=union > 0)
-
-
 def greedy_nms(iou: np.ndarray, scores: np.ndarray, iou_threshold: float) -> list[int]:
     """Indices kept, best score first: each drops every later one overlapping it with IoU > threshold."""
     order = np.argsort(-scores, kind="stable")
@@ -45,4 +35,4 @@ def greedy_nms(iou: np.ndarray, scores: np.ndarray, iou_threshold: float) -> lis
     return keep
 
 
-__all__ = ["box_iou_matrix", "greedy_nms", "mask_iou_matrix"]
+__all__ = ["greedy_nms", "mask_iou_matrix"]

@@ -24,6 +24,15 @@ class ArtifactEscape(ServiceError):
     status_code = 422
     code = "invalid_artifact_ref"
 
+#: The data root's folder of per-job outputs, `jobs/<job_id>/`: the only place a tool call may write (grants).
+JOBS_DIR = "jobs"
+
+
+def job_ref(job_id: str, name: str = "") -> str:
+    """Reference of job `job_id`'s folder (`jobs/<id>/`, with the slash) or of its file `name`: the one spelling of
+    where a job's files live, for the agent, the grants and retention."""
+    return f"{JOBS_DIR}/{job_id}/{name}"
+
 
 def resolve_ref(data_root: Path, ref: str, *, must_exist: bool = True) -> Path:
     """Absolute path of `ref` under `data_root`; raises `ArtifactEscape` or `NotFound` (artifact_not_found)."""
@@ -64,5 +73,5 @@ def apply_data_umask() -> None:
     os.umask(DATA_UMASK)
 
 
-__all__ = ["DATA_UMASK", "FILE_MODE", "ArtifactEscape", "apply_data_umask", "atomic_write_bytes", "resolve_ref",
-           "to_ref"]
+__all__ = ["DATA_UMASK", "FILE_MODE", "JOBS_DIR", "ArtifactEscape", "apply_data_umask", "atomic_write_bytes",
+           "job_ref", "resolve_ref", "to_ref"]

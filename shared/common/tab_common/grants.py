@@ -18,7 +18,7 @@ from pathlib import Path
 
 from fastapi import Request
 
-from tab_common.artifacts import resolve_ref
+from tab_common.artifacts import job_ref, resolve_ref
 from tab_common.auth import ServiceTokens
 from tab_common.errors import InvalidInput, ServiceError
 
@@ -75,7 +75,7 @@ def check_output(data_root: Path, ref: str, job_id: str | None, *, suffixes: tup
     if job_id is None:
         raise WriteNotGranted(f"writing {ref!r} needs the {GRANT_HEADER} the agent issues for a job",
                               details={"ref": ref})
-    folder = f"jobs/{job_id}/"
+    folder = job_ref(job_id)
     if not ref.startswith(folder):
         raise WriteNotGranted(f"this call may write only under {folder}", details={"ref": ref, "allowed": folder})
     path = resolve_ref(data_root, ref, must_exist=False)

@@ -20,8 +20,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+from tab_common.artifacts import JOBS_DIR
+
 Kind = Literal["job", "cache"]
-JOBS_DIR = "jobs"
 VISION_CACHE_DIR = "cache/vision"
 
 

@@ -26,9 +26,10 @@ from tab_scenes.layouts import (
 from tab_scenes.paths import check_links, ref_of, resolve_inside
 from tab_scenes.proposals import load_proposals
 from tab_scenes.validation import check_frames, scene_bounds
+from tab_schemas.common import SCENE_ID_MAX_LENGTH, SCENE_ID_PATTERN
 from tab_schemas.scene import Bounds3D, FrameRecord, SceneLayout, SceneModel
 
-_SCENE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,127}$")
+_SCENE_ID = re.compile(SCENE_ID_PATTERN)
 GT_DIR = "gt"
 
 
@@ -43,7 +44,7 @@ def subsample_indices(n: int, max_frames: int | None) -> list[int]:
 
 def _scene_id(scene_id: str | None, folder: Path) -> str:
     value = scene_id or folder.name
-    if not _SCENE_ID.match(value):
+    if not _SCENE_ID.match(value) or len(value) > SCENE_ID_MAX_LENGTH:
         raise SceneReadError("scene_id_invalid", f"scene id {value!r} must be letters, digits, '_', '.', '-'",
                              {"scene_id": value})
     return value

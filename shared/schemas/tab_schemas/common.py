@@ -41,12 +41,17 @@ ArtifactRef = Annotated[
     AfterValidator(_check_artifact_ref),
 ]
 
+#: What a scene id may be (also its folder name under scenes/ and unpacked/): the one spelling of the rule, which
+#: the agent's path parameters and upload form and the scene readers take from here.
+SCENE_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+SCENE_ID_MAX_LENGTH = 128
+
 SceneId = Annotated[
     str,
     Field(
         min_length=1,
-        max_length=128,
-        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        max_length=SCENE_ID_MAX_LENGTH,
+        pattern=SCENE_ID_PATTERN,
         description="Scene identifier: letters, digits, '_', '.', '-'.",
         examples=["scene0050_00"],
     ),
@@ -123,6 +128,8 @@ class ModelAccounting(BaseModel):
 
 __all__ = [
     "MAX_NAME_BYTES",
+    "SCENE_ID_MAX_LENGTH",
+    "SCENE_ID_PATTERN",
     "ArtifactRef",
     "BoxXYXY",
     "CheckResult",

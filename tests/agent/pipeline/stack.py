@@ -19,12 +19,12 @@ from fastapi import FastAPI
 from pydantic import BaseModel
 
 from tab_agent.pipeline.api import CallHook, CallRecord, JobCancelled, ToolCallError
-from tab_scenes.readers import read_scene
-from tab_scenes.store import save_scene
+from tab_scenes.boxes import iou_3d_many
 from tab_schemas.agent import JobAccounting
 from tab_schemas.geometry import AABB
 from tab_schemas.groundtruth import GroundTruth, ReferringQuery
 from tests.utils.grants import grant_headers
+from tests.utils.synthetic import register_synthetic_scene
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -177,36 +177,25 @@ def crafted_queries(gt: GroundTruth) -> list[ReferringQuery]:
     return out
 
 
-def make_scene(root: Path, scene_id: str, *, seed: int, frames: int, cache: Path | None = None,
-               noisy: bool = False) -> list[ReferringQuery]:
-    """Generate (or copy from `cache`), write crafted queries when the generator wrote none, register it."""
-    from tab_sim.generate import generate_scene
+def make_scene(root: Path, scene_id: str, *, seed: int, frames: int, noisy: bool = False) -> list[ReferringQuery]:
+    """Register a generated scene (`tests.utils.synthetic`, cached) with its ground truth; its referring queries,
+    crafted from the objects when the generator wrote none.
+
+    `noisy` asks for `SensorConfig()`, which is the clean sensor: the ablation test's imperfection comes from its
+    simulators, and its recorded means were measured so."""
     from tab_sim.sensor import SensorConfig
 
-    folder = root / "scenes" / scene_id
-    if cache is not None and (cache / scene_id / "gt").is_dir():
-        shutil.copytree(cache / scene_id, folder)
-    else:
-        sensor = SensorConfig() if noisy else SensorConfig.clean()
-        generate_scene(root / "scenes", scene_id, seed=seed, num_frames=frames, sensor=sensor)
-        if cache is not None:
-            shutil.copytree(folder, cache / scene_id, dirs_exist_ok=True)
-    gt_dir = folder / "gt"
+    sensor = SensorConfig() if noisy else SensorConfig.clean()
+    register_synthetic_scene(root, scene_id, seed=seed, num_frames=frames, sensor=sensor, with_ground_truth=True)
+    gt_dir = root / "scenes" / scene_id / "gt"
     queries = [ReferringQuery.model_validate(q) for q in json.loads((gt_dir / "queries.json").read_text())]
     if not queries:
         queries = crafted_queries(GroundTruth.model_validate_json((gt_dir / "objects.json").read_text()))
+        (gt_dir / "queries.json").unlink()  # a hard link into the scene cache: replace it, never write through
         (gt_dir / "queries.json").write_text(json.dumps([q.model_dump() for q in queries]))
-    save_scene(root, read_scene(root, f"scenes/{scene_id}", ground_truth=f"scenes/{scene_id}/gt"))
     return queries
 
 
 def iou(box: AABB, gt_center: list[float], gt_size: list[float]) -> float:
-    lo = [c - s / 2 for c, s in zip(box.center, box.size, strict=True)]
-    hi = [c + s / 2 for c, s in zip(box.center, box.size, strict=True)]
-    glo = [c - s / 2 for c, s in zip(gt_center, gt_size, strict=True)]
-    ghi = [c + s / 2 for c, s in zip(gt_center, gt_size, strict=True)]
-    inter = 1.0
-    for a, b, c, d in zip(lo, hi, glo, ghi, strict=True):
-        inter *= max(0.0, min(b, d) - max(a, c))
-    vol = box.size[0] * box.size[1] * box.size[2] + gt_size[0] * gt_size[1] * gt_size[2] - inter
-    return inter / vol if vol > 0 else 0.0
+    """3D IoU of a result box and a ground-truth centre+size (`tab_scenes.boxes`, the project's one)."""
+    return float(iou_3d_many([*box.center, *box.size], [[*gt_center, *gt_size]])[0])

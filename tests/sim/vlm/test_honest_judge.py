@@ -28,7 +28,7 @@ from tests.utils.synthetic import (
     NOISY_SEED,
     SYNTH_CLEAN,
     SYNTH_NOISY,
-    make_scene,
+    register_synthetic_scene,
 )
 
 #: Seeds of the judge's draws for the trial-based tests (each seed is one "run" of the simulated VLM).
@@ -108,8 +108,8 @@ def _answers(judge: Judge, reqs: list[ReadRequest]) -> list[str]:
 
 def test_answers_are_the_same_with_the_stored_query_files_removed(tmp_path: Path) -> None:
     root = tmp_path / "data"
-    make_scene(root, SYNTH_CLEAN, seed=CLEAN_SEED, num_frames=CLEAN_FRAMES, sensor=SensorConfig.clean())
-    make_scene(root, SYNTH_NOISY, seed=NOISY_SEED, num_frames=NOISY_FRAMES, sensor=SensorConfig.noisy())
+    register_synthetic_scene(root, SYNTH_CLEAN, seed=CLEAN_SEED, num_frames=CLEAN_FRAMES, sensor=SensorConfig.clean())
+    register_synthetic_scene(root, SYNTH_NOISY, seed=NOISY_SEED, num_frames=NOISY_FRAMES, sensor=SensorConfig.noisy())
     asked = []
     for scene in _scenes(root):
         for q in scene.queries[:6]:

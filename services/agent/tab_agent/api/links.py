@@ -5,6 +5,7 @@ Kept apart from the routes so every answer about a job (POST /v1/ground, GET, li
 
 from __future__ import annotations
 
+from tab_common.artifacts import job_ref
 from tab_schemas.agent import ACTIVE_STATUSES, GroundAccepted, JobLinks, JobPublic, JobStatus
 
 #: Seconds a client should wait before polling an active job again (`Retry-After`).
@@ -24,7 +25,7 @@ def job_links(job: JobPublic) -> JobLinks:
     artifacts: dict[str, str] = {}
     if job.result is not None:
         exports = {name: f"{base}/exports/{name}" for name in EXPORTS}
-        prefix = f"jobs/{job.job_id}/"
+        prefix = job_ref(job.job_id)
         artifacts = {key: f"{base}/artifacts/{ref[len(prefix):]}" for key, ref in job.result.artifacts.items()
                      if ref.startswith(prefix)}
     return JobLinks(job=base, events=f"{base}/events", cancel=f"{base}/cancel", artifacts=f"{base}/artifacts",

@@ -30,7 +30,7 @@ from tab_agent.jobs.store import JobStore
 from tab_agent.metrics import observe_job
 from tab_agent.pipeline.api import JobContext
 from tab_agent.worker.context import WorkerJobContext
-from tab_common.artifacts import atomic_write_bytes
+from tab_common.artifacts import atomic_write_bytes, job_ref
 from tab_common.logging import job_id_var
 from tab_schemas.agent import GroundRequest, GroundResult, JobStatus
 from tab_schemas.common import ErrorBody
@@ -110,9 +110,8 @@ async def _run(state: WorkerState, saq_job: Job, job_id: str) -> str:
     except Exception as exc:
         log.exception("pipeline raised an unexpected error")
         return await done.fail(ErrorBody(code="internal_error", message=f"{type(exc).__name__}: {exc}"))
-    atomic_write_bytes(
-        state.settings.data_dir / "jobs" / job_id / "result.json", result.model_dump_json(indent=2).encode()
-    )
+    result_path = state.settings.data_dir / job_ref(job_id, "result.json")
+    atomic_write_bytes(result_path, result.model_dump_json(indent=2).encode())
     return await done.finish(JobStatus.succeeded, result=result, progress=1.0)
 
 

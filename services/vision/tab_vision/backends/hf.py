@@ -16,9 +16,10 @@ import numpy as np
 import torch
 
 from tab_common.checkpoints import CheckpointSpec, folder_fingerprint
+from tab_scenes.boxes import iou_xyxy_matrix
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
 from tab_vision.backends.loader import Placement, load_pretrained
-from tab_vision.postprocess import box_iou_matrix, greedy_nms, mask_iou_matrix
+from tab_vision.postprocess import greedy_nms, mask_iou_matrix
 
 _WARMUP_HW = (240, 320)
 
@@ -282,7 +283,7 @@ class GroundingDinoBackend(_HFBackend):
             scores = r["scores"].cpu().numpy().astype(np.float64)
             boxes = r["boxes"].cpu().numpy().astype(np.float64)
             labels = r.get("text_labels") or [None] * len(scores)
-            keep = greedy_nms(box_iou_matrix(boxes), scores, self.dedupe_iou) if len(scores) else []
+            keep = greedy_nms(iou_xyxy_matrix(boxes, boxes), scores, self.dedupe_iou) if len(scores) else []
             frames_out.append([
                 Detection(score=float(np.clip(scores[i], 0, 1)), box_xyxy=_clip_box(boxes[i], hw),
                           label=labels[i] or None)

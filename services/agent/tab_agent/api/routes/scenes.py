@@ -18,12 +18,12 @@ from tab_agent.api import downloads
 from tab_agent.api.deps import DataRootDep, SettingsDep
 from tab_common.auth import Tenant, TenantDep
 from tab_common.errors import ERROR_RESPONSES, InvalidInput, ServiceError
-from tab_schemas.common import SceneId
+from tab_schemas.common import SCENE_ID_MAX_LENGTH, SCENE_ID_PATTERN, SceneId
 from tab_schemas.scene import SceneList, ScenePublic, SceneRegisterRequest
 
 router = APIRouter(prefix="/v1/scenes", tags=["scenes"], responses=ERROR_RESPONSES)
 
-SceneIdPath = Annotated[str, Path(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")]
+SceneIdPath = Annotated[str, Path(min_length=1, max_length=SCENE_ID_MAX_LENGTH, pattern=SCENE_ID_PATTERN)]
 _SCENE_ID: TypeAdapter[str] = TypeAdapter(SceneId)
 _MAX_FRAMES: TypeAdapter[int | None] = TypeAdapter(int | None)
 
@@ -32,7 +32,7 @@ _UPLOAD_SCHEMA: dict[str, Any] = {
     "required": ["archive", "scene_id"],
     "properties": {
         "archive": {"type": "string", "format": "binary", "description": "zip or tar(.gz) of one scan"},
-        "scene_id": {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", "maxLength": 128},
+        "scene_id": {"type": "string", "pattern": SCENE_ID_PATTERN, "maxLength": SCENE_ID_MAX_LENGTH},
         "max_frames": {"type": "integer", "minimum": 1, "maximum": 10000},
     },
 }
