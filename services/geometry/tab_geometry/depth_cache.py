@@ -1,12 +1,15 @@
-"""A bounded, thread-safe LRU of decoded depth frames (metres), so visibility over hundreds of frames is fast."""
+"""A bounded, thread-safe LRU of decoded depth frames (metres), so visibility over hundreds of frames is fast.
+
+The LRU is cachetools'; cachetools' caches are not thread-safe, so every access holds the lock (the decode
+itself runs outside it: two threads missing the same frame both decode it, which is harmless)."""
 
 from __future__ import annotations
 
 import threading
-from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
+from cachetools import LRUCache
 
 from tab_scenes.io import read_depth_m
 from tab_schemas.scene import FrameRecord, SceneModel
@@ -17,7 +20,9 @@ class DepthCache:
 
     def __init__(self, max_frames: int) -> None:
         self.max_frames = max_frames
-        self._items: OrderedDict[tuple[str, str, float], np.ndarray] = OrderedDict()
+        self._items: LRUCache[tuple[str, str, float], np.ndarray] | None = (
+            LRUCache(max_frames) if max_frames > 0 else None
+        )
         self._lock = threading.Lock()
         self.hits = 0
         self.misses = 0
@@ -26,27 +31,25 @@ class DepthCache:
         """(H, W) float32 read-only depth in metres, 0 = no reading; decoded once, then served from memory."""
         key = (scene.scene_id, frame.depth, scene.depth_scale)
         with self._lock:
-            depth = self._items.get(key)
+            depth = self._items.get(key) if self._items is not None else None
             if depth is not None:
-                self._items.move_to_end(key)
                 self.hits += 1
                 return depth
         depth = read_depth_m(data_root, scene, frame)
         depth.setflags(write=False)
         with self._lock:
             self.misses += 1
-            if self.max_frames > 0:
+            if self._items is not None:
                 self._items[key] = depth
-                while len(self._items) > self.max_frames:
-                    self._items.popitem(last=False)
         return depth
 
     def __len__(self) -> int:
-        return len(self._items)
+        return len(self._items) if self._items is not None else 0
 
     def clear(self) -> None:
         with self._lock:
-            self._items.clear()
+            if self._items is not None:
+                self._items.clear()
 
 
 __all__ = ["DepthCache"]

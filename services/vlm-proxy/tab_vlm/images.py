@@ -1,18 +1,21 @@
 """Artifact images to JPEG within a pixel budget, cached: reference clips are re-sent at every expansion step.
 
 JPEG sources already inside the budget are sent byte for byte (no decode, no generation loss); larger ones are
-decoded at a reduced DCT scale where possible, area-resized and re-encoded.
+decoded at a reduced DCT scale where possible, area-resized and re-encoded. A JPEG's size comes from Pillow,
+which reads only the header (`Image.open` is lazy); the cache is cachetools' LRU.
 """
 
 from __future__ import annotations
 
+import io
 import math
 import threading
-from collections import OrderedDict
 from pathlib import Path
 
 import cv2
 import numpy as np
+from cachetools import LRUCache
+from PIL import Image, UnidentifiedImageError
 
 from tab_common.artifacts import resolve_ref
 from tab_common.errors import InvalidInput, NotFound
@@ -31,17 +34,18 @@ def fit_to_budget(width: int, height: int, max_pixels: int) -> tuple[int, int]:
 
 
 def _jpeg_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's SOF marker without decoding pixels; None if not found."""
-    i = 2
-    while i + 9 < len(data):
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        length = int.from_bytes(data[i + 2:i + 4], "big")
-        if marker in (0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF):
-            return int.from_bytes(data[i + 7:i + 9], "big"), int.from_bytes(data[i + 5:i + 7], "big")
-        i += 2 + length
-    return None
+    """(width, height) from a JPEG's header without decoding pixels; None if it is not a readable JPEG.
+
+    Raises `InvalidInput` for a header whose size Pillow calls a decompression bomb (over twice
+    `Image.MAX_IMAGE_PIXELS`): no decoder gets to allocate it.
+    """
+    try:
+        with Image.open(io.BytesIO(data)) as img:
+            return img.size if img.format == "JPEG" else None
+    except Image.DecompressionBombError as exc:
+        raise InvalidInput(f"image too large to decode: {exc}", code="invalid_image") from exc
+    except (UnidentifiedImageError, OSError, SyntaxError, ValueError):
+        return None
 
 
 def encode_image(data: bytes, *, max_pixels: int, quality: int) -> ImagePart:
@@ -77,8 +81,7 @@ class ImageLoader:
         self._root = data_root
         self._max_pixels = max_pixels
         self._quality = quality
-        self._cache_size = cache_size
-        self._cache: OrderedDict[tuple[str, int, int], ImagePart] = OrderedDict()
+        self._cache: LRUCache[tuple[str, int, int], ImagePart] | None = LRUCache(cache_size) if cache_size else None
         self._lock = threading.Lock()
 
     def load(self, ref: str) -> ImagePart:
@@ -88,17 +91,15 @@ class ImageLoader:
             raise NotFound(f"artifact is not a file: {ref}", code="artifact_not_found", details={"ref": ref})
         stat = path.stat()
         key = (str(path), stat.st_mtime_ns, stat.st_size)
-        with self._lock:
-            hit = self._cache.get(key)
+        if self._cache is not None:
+            with self._lock:
+                hit = self._cache.get(key)
             if hit is not None:
-                self._cache.move_to_end(key)
                 return hit
         part = encode_image(path.read_bytes(), max_pixels=self._max_pixels, quality=self._quality)
-        if self._cache_size:
+        if self._cache is not None:
             with self._lock:
                 self._cache[key] = part
-                while len(self._cache) > self._cache_size:
-                    self._cache.popitem(last=False)
         return part
 
 

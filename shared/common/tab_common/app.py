@@ -1,13 +1,17 @@
 """Assemble a service's FastAPI app: error envelope, health, readiness, metrics, request/job id propagation.
 
 Each service's `main.create_app(settings)` calls `build_app` with its routers and readiness checks, so the
-four services expose the same operational surface.
+four services expose the same operational surface. HTTP metrics are prometheus-fastapi-instrumentator's
+middleware feeding our two metrics (`tab_http_requests_total`, `tab_http_request_seconds`: the names and labels
+dashboards use); each request's ids are bound for its log lines (`tab_common.logging`), and one access line is
+logged per request.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import re
 import time
 import uuid
 from collections.abc import Awaitable, Callable, Mapping, Sequence
@@ -18,13 +22,15 @@ from fastapi import APIRouter, Depends, FastAPI, Request, Response
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.routing import APIRoute
 from prometheus_client import CONTENT_TYPE_LATEST, Counter, Histogram, generate_latest
+from prometheus_fastapi_instrumentator import Instrumentator
+from prometheus_fastapi_instrumentator.metrics import Info
 from pydantic import BaseModel
 from pydantic.json_schema import models_json_schema
 
 from tab_common.auth import ServiceTokens, service_token_guard
 from tab_common.errors import ERROR_RESPONSES, install_error_handlers
 from tab_common.limits import BodyLimit
-from tab_common.logging import JOB_ID_HEADER, REQUEST_ID_HEADER, job_id_var, request_id_var
+from tab_common.logging import JOB_ID_HEADER, REQUEST_ID_HEADER, bound_ids
 from tab_common.settings import ServiceSettings
 from tab_schemas.common import CheckResult, Health
 
@@ -100,22 +106,19 @@ def build_app(
 
     @app.middleware("http")
     async def _context(request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
-        request_id = request.headers.get(REQUEST_ID_HEADER) or uuid.uuid4().hex
-        t_req = request_id_var.set(request_id)
-        t_job = job_id_var.set(request.headers.get(JOB_ID_HEADER))
-        start = time.perf_counter()
-        route = request.scope.get("route")
-        try:
+        request_id = _request_id(request.headers.get(REQUEST_ID_HEADER))
+        with bound_ids(request_id=request_id, job_id=request.headers.get(JOB_ID_HEADER)):
+            start = time.perf_counter()
             response = await call_next(request)
-        finally:
-            job_id_var.reset(t_job)
-            request_id_var.reset(t_req)
-        route = request.scope.get("route") or route
-        path = getattr(route, "path", "unmatched")
-        HTTP_REQUESTS.labels(service, request.method, path, str(response.status_code)).inc()
-        HTTP_LATENCY.labels(service, request.method, path).observe(time.perf_counter() - start)
+            route = getattr(request.scope.get("route"), "path", "unmatched")
+            level = logging.INFO if route.startswith("/v1") else logging.DEBUG
+            log.log(level, "%s %s -> %d", request.method, route, response.status_code, extra={
+                "service": service, "method": request.method, "route": route, "status": response.status_code,
+                "duration_ms": round((time.perf_counter() - start) * 1000, 2)})
         response.headers[REQUEST_ID_HEADER] = request_id
         return response
+
+    Instrumentator(should_group_status_codes=False).add(_http_metrics(service)).instrument(app)
 
     ops = APIRouter(tags=["ops"])
 
@@ -148,6 +151,26 @@ def build_app(
     if extra_schemas:
         _add_schemas(app, extra_schemas)
     return app
+
+
+#: A caller's request id is kept when it is a plain token; anything else gets a fresh one (the id lands in every
+#: log line, so a client must not be able to write arbitrary text there).
+_REQUEST_ID = re.compile(r"[A-Za-z0-9._:-]{1,128}")
+
+
+def _request_id(sent: str | None) -> str:
+    return sent if sent is not None and _REQUEST_ID.fullmatch(sent) else uuid.uuid4().hex
+
+
+def _http_metrics(service: str) -> Callable[[Info], None]:
+    """The instrumentator's hook: count and time each request by route template (`unmatched` without one)."""
+
+    def observe(info: Info) -> None:
+        route = "unmatched" if info.modified_handler == "none" else info.modified_handler
+        HTTP_REQUESTS.labels(service, info.method, route, info.modified_status).inc()
+        HTTP_LATENCY.labels(service, info.method, route).observe(info.modified_duration)
+
+    return observe
 
 
 def _add_schemas(app: FastAPI, models: Sequence[type[BaseModel]]) -> None:

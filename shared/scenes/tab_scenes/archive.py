@@ -1,8 +1,11 @@
 """Safe extraction of an uploaded scan archive (zip or tar, optionally compressed).
 
-Every member is checked before anything is written: no absolute paths, no '..', no links, devices or
-FIFOs, at most `max_members` members and `max_bytes` uncompressed bytes (declared sizes are checked first,
-then the bytes actually written, so a lying header cannot exceed the limit).
+Before anything is written: at most `max_members` members and `max_bytes` uncompressed bytes by their declared
+sizes. Tar members then go through tarfile's own "data" extraction filter (PEP 706: no escape from the folder,
+no devices or FIFOs, no ownership or odd modes) and, stricter, no links at all: a scan is files. A tar member's
+data is exactly its declared size, so the declared total bounds what is written. Zip has no such filter: every
+zip member's path and type are checked here (no absolute paths, no '..', no links or special files), and the
+bytes actually written are counted, so a lying header cannot exceed the limit.
 """
 
 from __future__ import annotations
@@ -30,27 +33,33 @@ def _safe_name(name: str) -> PurePosixPath:
     return PurePosixPath(*[p for p in path.parts if p not in ("", ".")])
 
 
-def _zip_members(zf: zipfile.ZipFile) -> Iterator[tuple[str, bool, int]]:
+def _zip_sizes(zf: zipfile.ZipFile) -> Iterator[int]:
+    """Declared sizes of the zip's members, each checked for a safe path and type first."""
     for info in zf.infolist():
         mode = info.external_attr >> 16
         if mode and (mode & 0o170000) not in (0, 0o100000, 0o040000):
             raise SceneReadError("archive_unsafe", f"archive member is a link or special file: {info.filename!r}",
                                  {"member": info.filename})
-        yield info.filename, info.is_dir(), info.file_size
+        _safe_name(info.filename)
+        yield info.file_size
 
 
-def _tar_members(tf: tarfile.TarFile) -> Iterator[tuple[str, bool, int]]:
-    for info in tf.getmembers():
-        if not (info.isfile() or info.isdir()):
-            raise SceneReadError("archive_unsafe", f"archive member is a link or special file: {info.name!r}",
-                                 {"member": info.name})
-        yield info.name, info.isdir(), info.size
+def _tar_filter(member: tarfile.TarInfo, dest: str) -> tarfile.TarInfo:
+    """tarfile's "data" filter, no links, and no mode from the archive (files get the data root's umask, so the
+    other services' users can read them, as for a zip)."""
+    if member.issym() or member.islnk():
+        raise SceneReadError("archive_unsafe", f"archive member is a link: {member.name!r}", {"member": member.name})
+    try:
+        return tarfile.data_filter(member, dest).replace(mode=None, deep=False)
+    except tarfile.FilterError as exc:
+        # raised as ours: tarfile itself would skip a refused member silently at the default errorlevel
+        raise SceneReadError("archive_unsafe", f"archive member is unsafe: {member.name!r} ({exc})",
+                             {"member": member.name}) from exc
 
 
-def _check(members: Iterator[tuple[str, bool, int]], max_bytes: int, max_members: int) -> None:
+def _check(sizes: Iterator[int], max_bytes: int, max_members: int) -> None:
     total = 0
-    for count, (name, _is_dir, size) in enumerate(members, start=1):
-        _safe_name(name)
+    for count, size in enumerate(sizes, start=1):
         total += size
         if count > max_members:
             raise SceneReadError("archive_too_large", f"archive has more than {max_members} members",
@@ -104,7 +113,7 @@ def extract_archive(
     try:
         if zipfile.is_zipfile(archive):
             with zipfile.ZipFile(archive) as zf:
-                _check(_zip_members(zf), max_bytes, max_members)
+                _check(_zip_sizes(zf), max_bytes, max_members)
                 for info in zf.infolist():
                     target = dest / _safe_name(info.filename)
                     if info.is_dir():
@@ -115,17 +124,8 @@ def extract_archive(
                         budget -= _copy(src, target, budget)
         elif tarfile.is_tarfile(archive):
             with tarfile.open(archive) as tf:
-                _check(_tar_members(tf), max_bytes, max_members)
-                for info in tf.getmembers():
-                    target = dest / _safe_name(info.name)
-                    if info.isdir():
-                        target.mkdir(parents=True, exist_ok=True)
-                        continue
-                    target.parent.mkdir(parents=True, exist_ok=True)
-                    src = tf.extractfile(info)
-                    if src is None:
-                        raise SceneReadError("archive_unsafe", f"cannot read member {info.name!r}")
-                    budget -= _copy(src, target, budget)
+                _check((info.size for info in tf.getmembers()), max_bytes, max_members)
+                tf.extractall(dest, filter=_tar_filter)
         else:
             raise SceneReadError("archive_invalid", "upload is neither a zip nor a tar archive")
     except SceneReadError:

@@ -21,7 +21,7 @@ from tenacity import AsyncRetrying, RetryCallState, retry_if_exception, wait_exp
 
 from tab_agent.clients.replicas import Replica, ReplicaSet
 from tab_agent.errors import ToolCallError
-from tab_common.logging import JOB_ID_HEADER
+from tab_common.logging import JOB_ID_HEADER, REQUEST_ID_HEADER, current_request_id
 
 T = TypeVar("T", bound=BaseModel)
 
@@ -111,6 +111,8 @@ class ServiceClient:
         """POST `body` to `path` and parse `response`; raises `ToolCallError` once retries are spent."""
         payload = body.model_dump_json().encode()
         headers = {"Content-Type": "application/json", **({JOB_ID_HEADER: job_id} if job_id else {})}
+        if (request_id := current_request_id()) is not None:
+            headers[REQUEST_ID_HEADER] = request_id
         if self.auth is not None:
             headers.update(self.auth(job_id))
         started = time.perf_counter()

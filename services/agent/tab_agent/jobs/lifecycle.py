@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
 from tab_common.auth import OPEN_TENANT
-from tab_common.logging import job_id_var
+from tab_common.logging import bound_ids
 from tab_schemas.agent import TERMINAL_STATUSES, JobPublic, JobStatus
 from tab_schemas.common import ErrorBody
 
@@ -113,8 +113,7 @@ def log_transition(
 ) -> None:
     """The one structured log line per move; it carries the job id even where no job context is set (API,
     sweeper)."""
-    token = job_id_var.set(job_id)
-    try:
+    with bound_ids(job_id=job_id):
         log.info(
             "job %s -> %s", job_id, to.value,
             extra={
@@ -122,8 +121,6 @@ def log_transition(
                 "elapsed_s": None if elapsed_s is None else round(elapsed_s, 3), "reason": reason,
             },
         )
-    finally:
-        job_id_var.reset(token)
 
 
 async def create(store: JobStore, job: JobPublic, tenant: str = OPEN_TENANT) -> None:

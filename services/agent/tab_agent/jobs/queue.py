@@ -28,12 +28,14 @@ def make_queue(settings: Settings, store: JobStore) -> GroundingQueue:
     )
 
 
-async def enqueue(queue: GroundingQueue, settings: Settings, job_id: str) -> None:
-    """Enqueue with the retry, heartbeat and timeout policy declared here, once."""
+async def enqueue(queue: GroundingQueue, settings: Settings, job_id: str, request_id: str | None = None) -> None:
+    """Enqueue with the retry, heartbeat and timeout policy declared here, once; `request_id` (the submitting
+    request's) goes with the job, so its worker's log lines and tool calls carry it."""
     await queue.enqueue(
         JOB_FUNCTION,
         key=job_id,
         job_id=job_id,
+        request_id=request_id,
         timeout=settings.job_timeout_s + settings.heartbeat_s,
         heartbeat=settings.heartbeat_s,
         retries=settings.max_attempts,

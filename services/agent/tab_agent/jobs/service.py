@@ -20,6 +20,7 @@ from tab_agent.jobs.queue import GroundingQueue
 from tab_agent.jobs.store import JobStore
 from tab_common.auth import OPEN_TENANT, Tenant
 from tab_common.errors import ServiceError
+from tab_common.logging import current_request_id
 from tab_schemas.agent import GroundRequest, JobPublic, JobStatus
 
 log = logging.getLogger(__name__)
@@ -83,7 +84,7 @@ async def submit(
                 return _new_job(other_id, request)
     job = _new_job(job_id, request)
     await lifecycle.create(store, job, tenant_id)
-    await jobqueue.enqueue(queue, settings, job_id)
+    await jobqueue.enqueue(queue, settings, job_id, current_request_id())
     return job
 
 

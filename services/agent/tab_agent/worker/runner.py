@@ -16,6 +16,7 @@ import asyncio
 import importlib
 import logging
 import time
+import uuid
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Any
@@ -31,7 +32,7 @@ from tab_agent.metrics import observe_job
 from tab_agent.pipeline.api import JobContext
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes, job_ref
-from tab_common.logging import job_id_var
+from tab_common.logging import bound_ids
 from tab_schemas.agent import GroundRequest, GroundResult, JobStatus
 from tab_schemas.common import ErrorBody
 
@@ -69,13 +70,14 @@ def load_pipeline(spec: str) -> Pipeline:
     return pipeline
 
 
-async def run_job(ctx: dict[str, Any], *, job_id: str) -> str:
-    """saq entry point (registered as `run_job`); returns the final public status."""
-    token = job_id_var.set(job_id)
-    try:
+async def run_job(ctx: dict[str, Any], *, job_id: str, request_id: str | None = None) -> str:
+    """saq entry point (registered as `run_job`); returns the final public status.
+
+    The job's log lines and tool calls carry its id and the request id of the POST that submitted it (a fresh
+    one for a job enqueued without), so one id follows the job through every service.
+    """
+    with bound_ids(job_id=job_id, request_id=request_id or uuid.uuid4().hex):
         return await _run(ctx["tab"], ctx["job"], job_id)
-    finally:
-        job_id_var.reset(token)
 
 
 async def _run(state: WorkerState, saq_job: Job, job_id: str) -> str:
