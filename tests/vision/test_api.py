@@ -118,6 +118,39 @@ async def test_marks_draw_one_distinct_id_patch_per_instance(root: Path, make_cl
     assert np.abs(timg[y1 + 1, (x1 + x2) // 2] - (255, 0, 0)).max() > 100  # the other instances stay unboxed
 
 
+async def test_box_views_draw_only_edges_in_front_of_the_camera_two_tiles_a_row(
+    root: Path, make_client: AppFactory
+) -> None:
+    """Frame 0 (320x240, tiles are 648x484: x2.025): a square's 4 edges; frame 1: an edge behind the camera is
+    not drawn. Three views make a 2x2 sheet with the last tile black."""
+    square = [[100.0, 60.0], [200.0, 60.0], [200.0, 160.0], [100.0, 160.0]] * 2
+    edges = [[0, 1], [1, 2], [2, 3], [3, 0]]
+    behind = [1.0, 1.0, -1.0, 1.0] + [1.0] * 4
+    body = {"scene_id": MINI_ID, "edges": edges, "out": "jobs/j1/box_views.png",
+            "views": [{"frame": 0, "pixels": square, "depths": [1.0] * 8},
+                      {"frame": 1, "pixels": square, "depths": behind},
+                      {"frame": 2, "pixels": square, "depths": [1.0] * 8}]}
+    async with make_client(_settings(root)) as client:
+        res = (await client.post("/v1/box-views", json=body, headers=grant_headers(root, "j1"))).json()
+        unsigned = await client.post("/v1/box-views", json=body)
+        wild = await client.post("/v1/box-views", json={**body, "out": None, "views": [
+            {"frame": 0, "pixels": [[1e300, -1e300]] * 8, "depths": [1.0] * 8}]})
+        bad_corner = await client.post("/v1/box-views", json={**body, "edges": [[0, 8]]})
+    assert (res["image"], res["width"], res["height"]) == ("jobs/j1/box_views.png", 1296, 968)
+    img = cv2.cvtColor(cv2.imread(str(root / res["image"])), cv2.COLOR_BGR2RGB).astype(int)
+
+    def green(x: float, y: float, tile: int) -> bool:
+        ox, oy = (tile % 2) * 648, (tile // 2) * 484
+        return bool(np.abs(img[round(oy + y * 484 / 240), round(ox + x * 648 / 320)] - (0, 255, 0)).max() < 80)
+
+    assert all(green(x, y, 0) for x, y in ((150, 60), (200, 110), (150, 160), (100, 110)))
+    assert green(150, 60, 1) and not green(200, 110, 1) and not green(150, 160, 1)
+    assert img[484:, 648:].max() == 0
+    assert unsigned.status_code == 403
+    assert wild.status_code == 200
+    assert bad_corner.status_code == 422
+
+
 async def test_a_full_replica_answers_429_busy_with_retry_after(root: Path, make_client: AppFactory) -> None:
     settings = _settings(root, max_concurrency=1, retry_after_s=2, oracle_batch_cost_s=0.3)
     body = {"scene_id": MINI_ID, "frames": [0], "prompt": "chair", "use_cache": False}

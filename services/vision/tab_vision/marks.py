@@ -1,4 +1,5 @@
-"""Set-of-Marks rendering: the numbered boxes the VLM picks an id from, or only the chosen target's box.
+"""Every picture the system draws: the Set-of-Marks image (numbered boxes the VLM picks an id from), the chosen
+target's box, and the job's box views (a 3D box's projected edges in a few frames, tiled).
 
 Follows the reference's look (red boxes, white digits with a black stroke on an orange patch at the box
 centre) with sizes scaled to the image, so ids stay legible once the VLM client resizes to ~1280 px. The font
@@ -68,4 +69,39 @@ def render_marks(image: np.ndarray, marks: Sequence[MarkSpec], style: str = "mar
     return out
 
 
-__all__ = ["BOX_RGB", "PATCH_RGB", "MarkSpec", "render_marks"]
+#: One tile of the box-views sheet (half the ScanNet colour size), its edge colour, width and label colour.
+TILE = (648, 484)
+EDGE_RGB = (0, 255, 0)
+EDGE_WIDTH = 5
+LABEL_RGB = (255, 255, 0)
+#: Pixel coordinates are clipped to this magnitude before drawing (a hostile 1e300 must not reach the rasteriser).
+MAX_COORD = 32768.0
+
+
+@dataclass(frozen=True)
+class BoxViewSpec:
+    """One frame of the box views: its image, the 8 projected corners and their camera depths."""
+
+    frame: int
+    image: np.ndarray
+    pixels: Sequence[Sequence[float]]
+    depths: Sequence[float]
+
+
+def render_box_views(views: Sequence[BoxViewSpec], edges: Sequence[tuple[int, int]]) -> Image.Image:
+    """A sheet of `TILE`-sized tiles, two per row: each frame with the box edges whose both corners lie in front
+    of the camera, drawn at the frame's own resolution, and its frame number."""
+    sheet = Image.new("RGB", (TILE[0] * 2, TILE[1] * ((len(views) + 1) // 2)))
+    for k, view in enumerate(views):
+        img = Image.fromarray(view.image)
+        draw = ImageDraw.Draw(img)
+        corners = np.clip(np.asarray(view.pixels, dtype=np.float64), -MAX_COORD, MAX_COORD)
+        for i, j in edges:
+            if view.depths[i] > 0 and view.depths[j] > 0:
+                draw.line([tuple(corners[i]), tuple(corners[j])], fill=EDGE_RGB, width=EDGE_WIDTH)
+        draw.text((12, 12), f"frame {view.frame}", fill=LABEL_RGB)
+        sheet.paste(img.resize(TILE), ((k % 2) * TILE[0], (k // 2) * TILE[1]))
+    return sheet
+
+
+__all__ = ["BOX_RGB", "PATCH_RGB", "TILE", "BoxViewSpec", "MarkSpec", "render_box_views", "render_marks"]

@@ -23,6 +23,8 @@ from tab_scenes.store import SceneNotFound, load_scene
 from tab_schemas.common import ModelAccounting
 from tab_schemas.scene import SceneModel
 from tab_schemas.vision import (
+    BoxViewsRequest,
+    BoxViewsResponse,
     DetectRequest,
     DetectResponse,
     FrameInstances,
@@ -38,7 +40,7 @@ from tab_schemas.vision import (
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.cache import CACHE_DIR, CacheEntry, ResultCache, cache_key, frame_key
-from tab_vision.marks import MarkSpec, render_marks
+from tab_vision.marks import BoxViewSpec, MarkSpec, render_box_views, render_marks
 
 CACHE_LOOKUPS = Counter("tab_vision_cache_total", "Per-frame cache lookups", ["endpoint", "result"])
 FRAMES = Counter("tab_vision_frames_total", "Frames run through a backend", ["backend", "endpoint"])
@@ -265,6 +267,22 @@ class VisionService:
         atomic_write_bytes(path, png)
         h, w = image.shape[:2]
         return MarksResponse(image=to_ref(self.data_root, path), width=w, height=h)
+
+    def box_views(self, req: BoxViewsRequest) -> BoxViewsResponse:
+        """The job's box picture from corners the agent had projected (the agent never touches pixels)."""
+        frames = self.frames(self.scene(req.scene_id), [v.frame for v in req.views])
+        try:
+            specs = [BoxViewSpec(v.frame, f.image, v.pixels, v.depths) for v, f in zip(req.views, frames, strict=True)]
+        except FrameReadError as exc:
+            raise InvalidInput(str(exc), code="image_unreadable") from exc
+        sheet = render_box_views(specs, req.edges)
+        if req.out is not None:
+            path = resolve_ref(self.data_root, req.out, must_exist=False)
+        else:
+            digest = hashlib.sha256(req.model_dump_json().encode()).hexdigest()[:16]
+            path = self.data_root / CACHE_DIR / req.scene_id / "box_views" / f"{digest}.png"
+        atomic_write_bytes(path, _png(np.asarray(sheet)))
+        return BoxViewsResponse(image=to_ref(self.data_root, path), width=sheet.width, height=sheet.height)
 
     def _read_mask(self, ref: str) -> np.ndarray:
         img = cv2.imread(str(resolve_ref(self.data_root, ref)), cv2.IMREAD_GRAYSCALE)

@@ -1,4 +1,5 @@
-"""Contract of the vision service: text-prompted segmentation, point-prompted segmentation, detection, marks.
+"""Contract of the vision service: text-prompted segmentation, point-prompted segmentation, detection, marks and
+box pictures.
 
 Masks travel as artifact references (PNG, 0/255, colour-image resolution) written under the data root,
 never as JSON arrays of pixels. Frames are addressed by (scene_id, frame index) of the normalised scene.
@@ -10,7 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, Field, model_validator
 
-from tab_schemas.common import ArtifactRef, BoxXYXY, ModelAccounting, Pixel, SceneId, StrictModel
+from tab_schemas.common import ArtifactRef, BoxXYXY, Finite, ModelAccounting, Pixel, SceneId, StrictModel
 
 FrameIndex = Annotated[int, Field(ge=0)]
 
@@ -168,9 +169,43 @@ class BackendList(StrictModel):
     default_detect: str | None
 
 
+#: A corner index of a 3D box (its 8 corners as the geometry service lists them).
+CornerIndex = Annotated[int, Field(ge=0, le=7)]
+
+
+class BoxView(StrictModel):
+    """One frame of the box picture: the box's 8 corners projected into that frame's colour image."""
+
+    frame: FrameIndex
+    pixels: list[Pixel] = Field(min_length=8, max_length=8, description="Colour-image pixel of each corner.")
+    depths: list[Finite] = Field(
+        min_length=8, max_length=8, description="Camera z of each corner; an edge is drawn only when both ends are > 0."
+    )
+
+
+class BoxViewsRequest(StrictModel):
+    """Draw a 3D box's edges into a few frames, tiled two per row: the job's `box_views` picture. The agent
+    projects the corners (geometry's /v1/project) and says which corner pairs are edges; pixels are drawn here."""
+
+    scene_id: SceneId
+    views: list[BoxView] = Field(min_length=1, max_length=8)
+    edges: list[tuple[CornerIndex, CornerIndex]] = Field(min_length=1, max_length=28)
+    out: ArtifactRef | None = Field(default=None, description="Where to write the PNG; default under cache/.")
+
+
+class BoxViewsResponse(StrictModel):
+    image: ArtifactRef
+    width: int
+    height: int
+
+
 __all__ = [
     "BackendInfo",
     "BackendList",
+    "BoxView",
+    "BoxViewsRequest",
+    "BoxViewsResponse",
+    "CornerIndex",
     "DetectRequest",
     "DetectResponse",
     "FrameInstances",

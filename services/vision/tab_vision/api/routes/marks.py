@@ -1,11 +1,11 @@
-"""POST /v1/marks and GET /v1/backends."""
+"""POST /v1/marks, POST /v1/box-views (the pictures the system draws) and GET /v1/backends."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
 from tab_common.grants import check_request_output
-from tab_schemas.vision import BackendList, MarksRequest, MarksResponse
+from tab_schemas.vision import BackendList, BoxViewsRequest, BoxViewsResponse, MarksRequest, MarksResponse
 from tab_vision.api.deps import get_service, run_limited
 
 router = APIRouter(prefix="/v1", tags=["vision"])
@@ -18,6 +18,15 @@ async def marks(body: MarksRequest, request: Request) -> MarksResponse:
         check_request_output(request, body.out, suffixes=(".png",))
     service = get_service(request)
     return await run_limited(request, lambda: service.marks(body))
+
+
+@router.post("/box-views", response_model=BoxViewsResponse)
+async def box_views(body: BoxViewsRequest, request: Request) -> BoxViewsResponse:
+    """Draw a box's projected edges into a few frames, two tiles per row, as a PNG artifact (the job's box views)."""
+    if body.out is not None:
+        check_request_output(request, body.out, suffixes=(".png",))
+    service = get_service(request)
+    return await run_limited(request, lambda: service.box_views(body))
 
 
 @router.get("/backends", response_model=BackendList)
