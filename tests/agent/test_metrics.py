@@ -87,3 +87,23 @@ async def test_a_taken_health_port_costs_the_endpoint_not_the_worker(settings: S
         server = embedded_server(create_health_app(store, queue, asyncio.Event()), "127.0.0.1", port)
         await asyncio.wait_for(server.serve_quietly(), timeout=10)
         await store.close()
+
+
+async def test_http_metrics_keep_their_names_and_labels(client: httpx.AsyncClient) -> None:
+    """Dashboards key on `tab_http_requests_total` / `tab_http_request_seconds` by service, method, route template
+    (`unmatched` without one) and exact status; the instrumentator must keep all of them."""
+    health = {"service": "agent", "method": "GET", "route": "/healthz"}
+    job = {"service": "agent", "method": "GET", "route": "/v1/jobs/{job_id}"}
+    stray = {"service": "agent", "method": "GET", "route": "unmatched"}
+    before = (sample("tab_http_requests_total", **health, status="200"),
+              sample("tab_http_requests_total", **job, status="404"),
+              sample("tab_http_requests_total", **stray, status="404"),
+              sample("tab_http_request_seconds_count", **health))
+    await client.get("/healthz")
+    assert (await client.get("/v1/jobs/nope")).status_code == 404
+    await client.get("/no/such/route")
+    after = (sample("tab_http_requests_total", **health, status="200"),
+             sample("tab_http_requests_total", **job, status="404"),
+             sample("tab_http_requests_total", **stray, status="404"),
+             sample("tab_http_request_seconds_count", **health))
+    assert [a - b for a, b in zip(after, before, strict=True)] == [1, 1, 1, 1]
