@@ -14,7 +14,7 @@ from fastapi import APIRouter, Request
 
 from tab_agent.config import Settings
 from tab_agent.main import create_app
-from tab_agent.pipeline.api import JobContext
+from tab_agent.pipeline.context import JobContext
 from tab_common.app import build_app
 from tab_common.logging import REQUEST_ID_HEADER, handler
 from tab_schemas.agent import GroundRequest, GroundResult

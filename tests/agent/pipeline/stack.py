@@ -18,7 +18,7 @@ import httpx
 from fastapi import FastAPI
 from pydantic import BaseModel
 
-from tab_agent.pipeline.api import CallHook, CallRecord, JobCancelled, ToolCallError
+from tab_agent.pipeline.context import CallHook, CallRecord, JobCancelled, ToolCallError
 from tab_scenes.boxes import iou_3d_many
 from tab_schemas.agent import JobAccounting
 from tab_schemas.geometry import AABB

@@ -13,8 +13,8 @@ from typing import Any
 
 import pytest
 
-from tab_agent.pipeline import PipelineFailure, run_grounding, tools_think
-from tab_agent.pipeline.meter import (
+from tab_agent.pipeline import PipelineFailure, run_grounding
+from tab_agent.pipeline.endpoints import (
     GEOMETRY_CENTROID,
     GEOMETRY_RECONSTRUCT,
     VISION_SEGMENT,
@@ -25,6 +25,7 @@ from tab_agent.pipeline.meter import (
     VLM_VERIFY_TRACK,
 )
 from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, Schedule
+from tab_agent.pipeline.tools import reference_view
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
 from tests.agent.pipeline.stack import Clients, FakeContext, make_scene, service_stack
@@ -169,7 +170,7 @@ async def test_view_tries(scene: tuple[Path, ReferringQuery], monkeypatch: pytes
     async def no_id(run: Any, frame: int, found: Any) -> tuple[str, None]:
         return "", None
 
-    monkeypatch.setattr(tools_think, "mark_target", no_id)
+    monkeypatch.setattr(reference_view, "mark_target", no_id)
     root, q = scene
     ours = await _run(root, q.description, "ours", "views_ours", {})
     authors = await _run(root, q.description, "authors", "views_authors", {})
@@ -179,10 +180,17 @@ async def test_view_tries(scene: tuple[Path, ReferringQuery], monkeypatch: pytes
     assert len(tried_ours) == MAX_VIEW_TRIES < len(tried_authors) == ranked
 
 
+def test_prompt_layout(runs: dict[str, Logged]) -> None:
+    ours, authors = runs["ours"], runs["authors"]
+    for path in (VLM_SCENE_FILTER, VLM_SCORE):
+        assert {b["layout"] for b in ours.bodies(path)} == {"shared_prefix"}, path
+        assert {b["layout"] for b in authors.bodies(path)} == {"per_tool"}, path
+
+
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
                "single_candidate_shortcut", "view_tries", "fine_filter_capped", "off_target_check",
-               "reidentify_collected", "mge_capped_point_prompts"}
+               "reidentify_collected", "mge_capped_point_prompts", "shared_prompt_prefix"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

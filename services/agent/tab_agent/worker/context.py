@@ -1,4 +1,4 @@
-"""`JobContext` (pipeline/api.py) of one running job: events, stage, cancellation, the live accounting."""
+"""`JobContext` (pipeline/context.py) of one running job: events, stage, cancellation, the live accounting."""
 
 from __future__ import annotations
 

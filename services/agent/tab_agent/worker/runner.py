@@ -29,7 +29,7 @@ from tab_agent.errors import JobCancelled, PipelineFailure, ToolCallError
 from tab_agent.jobs import lifecycle
 from tab_agent.jobs.store import JobStore
 from tab_agent.metrics import observe_job
-from tab_agent.pipeline.api import JobContext
+from tab_agent.pipeline.context import JobContext
 from tab_agent.worker.context import WorkerJobContext
 from tab_common.artifacts import atomic_write_bytes, job_ref
 from tab_common.logging import bound_ids
