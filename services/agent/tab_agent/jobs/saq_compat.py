@@ -2,7 +2,7 @@
 writes that only the owning attempt makes, and a pub/sub reader that backs off.
 
 These override private methods of `saq.queue.redis.RedisQueue` (`sweep`, `_update`, `_retry`, `_finish`) and
-`PubSubMultiplexer._start`, as saq `SAQ_VERSION` writes them; `tests/agent/test_saq_compat.py` fails when the
+`PubSubMultiplexer._start`, as saq `SAQ_VERSION` writes them; `tests/agent/test_lifecycle.py` fails when the
 installed saq differs, so an upgrade re-reads saq's versions of these methods first.
 
 Why not saq's own sweep: it first *aborts* a stuck job (which removes it from the active list and the
