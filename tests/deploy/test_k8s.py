@@ -7,6 +7,7 @@ and only the GPU services ask for GPUs.
 
 from __future__ import annotations
 
+import copy
 import shutil
 import subprocess
 from pathlib import Path
@@ -20,6 +21,7 @@ from redis.asyncio import Redis
 from saq.queue.redis import RedisQueue
 
 from tab_agent.config import Settings
+from tests.deploy.secret_mounts import SECRET_ENV, check_service
 
 REPO = Path(__file__).resolve().parents[2]
 K8S = REPO / "deploy" / "k8s"
@@ -184,3 +186,51 @@ def test_images_are_pinned(overlay: tuple[str, list[dict[str, Any]]]) -> None:
         image = container["image"]
         tag = image.rpartition(":")[2] if ":" in image else ""
         assert tag and tag != "latest", f"{owner}: image {image} has no pinned tag"
+
+
+#: Every TAB Deployment requires and sends the service token; only the agent API reads the API keys.
+TOKEN_HOLDERS = {"agent-api", "agent-worker", "vision", "geometry", "vlm-proxy"}
+SECRET = "tab-secrets"
+
+
+def secret_files(doc: dict[str, Any]) -> dict[str, str]:
+    """Secret key -> the path its file has in the (first) container, for the volumes of Secret `tab-secrets`."""
+    spec = pod_spec(doc)
+    volumes = {v["name"]: v["secret"] for v in spec.get("volumes", [])
+               if v.get("secret", {}).get("secretName") == SECRET}
+    files: dict[str, str] = {}
+    for mount in spec["containers"][0].get("volumeMounts", []):
+        secret = volumes.get(mount["name"])
+        if secret is None:
+            continue
+        assert not mount.get("subPath"), "a subPath mount never sees an updated Secret (rotation)"
+        assert mount.get("readOnly") is True
+        assert secret["defaultMode"] == 0o440, "owner and the pod's fsGroup read; nobody writes, others nothing"
+        for item in secret["items"]:
+            files[item["key"]] = f"{mount['mountPath']}/{item['path']}"
+    return files
+
+
+def assert_secrets_mounted(docs: list[dict[str, Any]]) -> None:
+    for doc in docs:
+        if doc["kind"] not in (*WORKLOADS, "Job", "CronJob"):
+            continue
+        name = doc["metadata"]["name"]
+        env = {e["name"]: e.get("value") for e in pod_spec(doc)["containers"][0].get("env", [])}
+        check_service(name, env, secret_files(doc), holder=name in TOKEN_HOLDERS, keys="api_keys.json")
+
+
+def test_every_tab_deployment_mounts_the_secret_its_file_variables_name(
+    overlay: tuple[str, list[dict[str, Any]]],
+) -> None:
+    _, docs = overlay
+    assert_secrets_mounted(docs)
+    assert set(by_kind(docs, "Deployment")) >= TOKEN_HOLDERS
+    assert not by_kind(docs, "Secret"), "secrets are created by the operator, never committed"
+    assert not SECRET_ENV & set(config_env(docs))
+    # The check fails on a Deployment that lost its mount (what the manifests did before).
+    broken = copy.deepcopy(docs)
+    (container,) = pod_spec(by_kind(broken, "Deployment")["geometry"])["containers"]
+    container["volumeMounts"] = [m for m in container["volumeMounts"] if not m["mountPath"].startswith("/run/")]
+    with pytest.raises(AssertionError, match="geometry does not mount"):
+        assert_secrets_mounted(broken)

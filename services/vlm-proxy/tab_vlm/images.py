@@ -75,28 +75,33 @@ def encode_image(data: bytes, *, max_pixels: int, quality: int) -> ImagePart:
 
 
 class ImageLoader:
-    """Artifact ref -> `ImagePart`, with an LRU keyed by (path, mtime, size) so a rewritten file is re-read."""
+    """Artifact ref -> `ImagePart`, with an LRU keyed by (path, mtime, size, pixel budget) so a rewritten file is
+    re-read."""
 
     def __init__(self, data_root: Path, *, max_pixels: int, quality: int, cache_size: int) -> None:
         self._root = data_root
         self._max_pixels = max_pixels
         self._quality = quality
-        self._cache: LRUCache[tuple[str, int, int], ImagePart] | None = LRUCache(cache_size) if cache_size else None
+        self._cache: LRUCache[tuple[str, int, int, int], ImagePart] | None = (
+            LRUCache(cache_size) if cache_size else None
+        )
         self._lock = threading.Lock()
 
-    def load(self, ref: str) -> ImagePart:
-        """Raises `NotFound` (artifact_not_found) or `ArtifactEscape` for a bad reference."""
+    def load(self, ref: str, max_pixels: int | None = None) -> ImagePart:
+        """Within the loader's pixel budget, or `max_pixels` (a video frame's); raises `NotFound`
+        (artifact_not_found) or `ArtifactEscape` for a bad reference."""
+        budget = max_pixels or self._max_pixels
         path = resolve_ref(self._root, ref)
         if not path.is_file():
             raise NotFound(f"artifact is not a file: {ref}", code="artifact_not_found", details={"ref": ref})
         stat = path.stat()
-        key = (str(path), stat.st_mtime_ns, stat.st_size)
+        key = (str(path), stat.st_mtime_ns, stat.st_size, budget)
         if self._cache is not None:
             with self._lock:
                 hit = self._cache.get(key)
             if hit is not None:
                 return hit
-        part = encode_image(path.read_bytes(), max_pixels=self._max_pixels, quality=self._quality)
+        part = encode_image(path.read_bytes(), max_pixels=budget, quality=self._quality)
         if self._cache is not None:
             with self._lock:
                 self._cache[key] = part

@@ -78,20 +78,28 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
         raise ToolUsageError("missing_prerequisite", "call read_image_files first")
     if state.coarse_attempts and state.coarse_attempts[-1][1] == 0 and args.threshold < state.coarse_attempts[-1][0]:
         run.fallback(f"coarse_threshold_lowered:{state.coarse_attempts[-1][0]}->{args.threshold}")
+    probe = state.schedule.coarse_probe(state.frames)
     if state.options.coarse == "detect":
-        found = await _detect(run, state.frames, args.threshold)
+        found = await _detect(run, probe, args.threshold)
     else:
-        found = await segments(run, state.frames, args.threshold,
-                               presence_only=state.schedule.coarse_presence_only)
-    kept = [f for f in state.frames if found[f].instances]
+        found = await segments(run, probe, args.threshold, presence_only=state.schedule.coarse_presence_only)
+    kept = [f for f in probe if found[f].instances]
     state.coarse_attempts.append((args.threshold, len(kept)))
     state.threshold = args.threshold
     state.frame_sets["coarse"] = kept
+    state.frame_sets["unprobed"] = _between_kept(state.frames, set(probe), set(kept))
     state.coarse_scores = {f: _view_score(found[f]) for f in kept}
     left = [t for t in state.ladder() if t < args.threshold]
     return ObjectFilterOut(frames="coarse", count=len(kept), threshold=args.threshold,
                            first=kept[0] if kept else None, last=kept[-1] if kept else None,
                            lower_thresholds_left=left)
+
+
+def _between_kept(frames: list[int], probed: set[int], kept: set[int]) -> list[int]:
+    """Frames the coarse filter did not probe whose neighbour in the job's order it kept: where the target class
+    may show (a frame between two probed frames without it most likely shows none either)."""
+    return [f for i, f in enumerate(frames) if f not in probed
+            and any(0 <= j < len(frames) and frames[j] in kept for j in (i - 1, i + 1))]
 
 
 def _view_score(found: FrameInstances) -> float:
