@@ -4,7 +4,6 @@ in secure mode (service token and API keys from files), for the viewer's key han
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import subprocess
@@ -17,6 +16,7 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tab_eval.stack import devstack_module
 from tests.utils.synthetic import _copy_tree, cached_scene_folder
 
 REPO = Path(__file__).resolve().parents[2]
@@ -92,8 +92,7 @@ def secure_env(secrets_dir: Path) -> tuple[dict[str, str], str]:
 @contextmanager
 def running_demo(root: Path, *, secure: bool) -> Iterator[DemoStack]:
     """Start the stack, register the synthetic scene by uploading its folder, ground one query and follow it."""
-    sys.path.insert(0, str(REPO / "scripts"))
-    devstack = importlib.import_module("devstack")
+    devstack = devstack_module()
     from tab_client import Client
 
     names = ("redis", "simvlm", "vision", "geometry", "vlm", "agent")

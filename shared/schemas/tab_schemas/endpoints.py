@@ -56,6 +56,7 @@ VISION_SEGMENT_POINTS = Endpoint(
 )
 VISION_DETECT = Endpoint("vision", "POST", "/detect", vision.DetectRequest, vision.DetectResponse, True)
 VISION_MARKS = Endpoint("vision", "POST", "/marks", vision.MarksRequest, vision.MarksResponse, False)
+VISION_BOX_VIEWS = Endpoint("vision", "POST", "/box-views", vision.BoxViewsRequest, vision.BoxViewsResponse, False)
 VISION_BACKENDS: Endpoint[BaseModel, vision.BackendList] = Endpoint(
     "vision", "GET", "/backends", None, vision.BackendList, False
 )
@@ -78,7 +79,8 @@ VLM_SELECT_MARK = Endpoint("vlm", "POST", "/select-mark", vlm.SelectMarkRequest,
 VLM_CHAT = Endpoint("vlm", "POST", "/chat", vlm.ChatRequest, vlm.ChatResponse, True)
 
 #: Every declared endpoint, per service and in all.
-VISION_ENDPOINTS = (VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT, VISION_MARKS, VISION_BACKENDS)
+VISION_ENDPOINTS = (VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT, VISION_MARKS, VISION_BOX_VIEWS,
+                    VISION_BACKENDS)
 GEOMETRY_ENDPOINTS = (GEOMETRY_RECONSTRUCT, GEOMETRY_CENTROID_COMPLETE, GEOMETRY_BBOX, GEOMETRY_PROJECT)
 VLM_ENDPOINTS = (VLM_PARSE_QUERY, VLM_SCENE_FILTER, VLM_SCORE, VLM_VERIFY_TRACK, VLM_SELECT_MARK, VLM_CHAT)
 ENDPOINTS: tuple[Endpoint[BaseModel, BaseModel], ...] = (*VISION_ENDPOINTS, *GEOMETRY_ENDPOINTS, *VLM_ENDPOINTS)
@@ -98,6 +100,7 @@ __all__ = [
     "GEOMETRY_PROJECT",
     "GEOMETRY_RECONSTRUCT",
     "VISION_BACKENDS",
+    "VISION_BOX_VIEWS",
     "VISION_DETECT",
     "VISION_ENDPOINTS",
     "VISION_MARKS",

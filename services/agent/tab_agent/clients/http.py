@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TypeVar
 
 import httpx
@@ -19,14 +20,28 @@ from pydantic import BaseModel, ValidationError
 from tenacity import AsyncRetrying, RetryCallState, retry_if_exception, wait_exponential_jitter
 
 from tab_agent.clients.replicas import Replica, ReplicaSet
-from tab_agent.pipeline.context import CallHook, CallRecord, ToolCallError
-from tab_common.logging import JOB_ID_HEADER
+from tab_agent.errors import ToolCallError
+from tab_common.logging import JOB_ID_HEADER, REQUEST_ID_HEADER, current_request_id
 from tab_schemas.endpoints import ENDPOINTS, Endpoint, Method
 
 T = TypeVar("T", bound=BaseModel)
 R = TypeVar("R", bound=BaseModel)
 
 
+@dataclass(frozen=True)
+class CallRecord:
+    """What one logical call cost: HTTP attempts (retries on another replica or after backoff) and latency."""
+
+    service: str
+    path: str
+    ok: bool
+    status: int | None
+    attempts: int
+    latency_ms: float
+    response: BaseModel | None
+
+
+CallHook = Callable[[CallRecord], None]
 AuthHeaders = Callable[[str | None], dict[str, str]]
 
 
@@ -110,6 +125,8 @@ class ServiceClient:
         """POST `body` to `path` and parse `response`; raises `ToolCallError` once retries are spent."""
         payload = body.model_dump_json().encode()
         headers = {"Content-Type": "application/json", **({JOB_ID_HEADER: job_id} if job_id else {})}
+        if (request_id := current_request_id()) is not None:
+            headers[REQUEST_ID_HEADER] = request_id
         if self.auth is not None:
             headers.update(self.auth(job_id))
         started = time.perf_counter()
