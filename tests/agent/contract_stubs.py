@@ -29,6 +29,7 @@ from tab_schemas.endpoints import (
     GEOMETRY_PROJECT,
     GEOMETRY_RECONSTRUCT,
     VISION_BACKENDS,
+    VISION_BOX_VIEWS,
     VISION_DETECT,
     VISION_MARKS,
     VISION_SEGMENT,
@@ -84,6 +85,10 @@ def segment_points(body: vision.SegmentPointsRequest) -> vision.SegmentPointsRes
 def detect(body: vision.DetectRequest) -> vision.DetectResponse:
     results = [_instances(f, False) for f in body.frames]
     return vision.DetectResponse(backend="stub", model="stub", results=results, accounting=_model(len(body.frames)))
+
+
+def box_views(body: vision.BoxViewsRequest) -> vision.BoxViewsResponse:
+    return vision.BoxViewsResponse(image=body.out or "cache/stub/box_views.png", width=1296, height=968)
 
 
 def marks(body: vision.MarksRequest) -> vision.MarksResponse:
@@ -158,6 +163,7 @@ ANSWERS: dict[AnyEndpoint, AnswerFn] = {
     VISION_SEGMENT_POINTS: segment_points,
     VISION_DETECT: detect,
     VISION_MARKS: marks,
+    VISION_BOX_VIEWS: box_views,
     VISION_BACKENDS: backends,
     GEOMETRY_RECONSTRUCT: reconstruct,
     GEOMETRY_CENTROID_COMPLETE: centroid_complete,

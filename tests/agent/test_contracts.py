@@ -351,8 +351,6 @@ def _literal_failure_codes() -> set[str]:
 
 
 def test_every_failure_code_the_agent_raises_is_declared() -> None:
-    from tab_agent.pipeline.planners.react import FAILURE_CODES
-
     raised = _literal_failure_codes()
     assert raised and raised <= set(FailureCode), raised - set(FailureCode)
-    assert FAILURE_CODES == ABORT_CODES
+    assert set(FailureCode) >= ABORT_CODES

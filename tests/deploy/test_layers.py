@@ -18,7 +18,12 @@ OURS = re.compile(r"^(tab_[a-z]+|tests)$")
 def _installed(service: Path) -> set[str]:
     """Our packages the image installs: every COPY of a package folder (shared/<x> or the service itself)."""
     copied = re.findall(r"^COPY (\S+) ", (service / "Dockerfile").read_text(), flags=re.MULTILINE)
-    return {pkg.name for src in copied for pkg in (REPO / src).glob("tab_*") if pkg.is_dir()}
+    return {pkg.name for src in copied for pkg in (REPO / src).glob("tab_*") if _is_package(pkg)}
+
+
+def _is_package(path: Path) -> bool:
+    """A package folder, not the `tab_x.egg-info` an editable install leaves beside it."""
+    return path.is_dir() and (path / "__init__.py").is_file()
 
 
 def _imports(path: Path) -> set[str]:
@@ -42,7 +47,7 @@ def _our_imports(package: Path) -> dict[str, set[str]]:
 def test_a_service_imports_only_what_its_image_installs(service: Path) -> None:
     installed = _installed(service)
     assert any(name not in {"tab_schemas", "tab_common", "tab_scenes"} for name in installed), installed
-    (package,) = [p for p in service.glob("tab_*") if p.is_dir()]
+    (package,) = [p for p in service.glob("tab_*") if _is_package(p)]
     strays = {module: sorted(roots - installed) for module, roots in _our_imports(package).items() if roots - installed}
     assert strays == {}, f"{service.name} image installs {sorted(installed)}"
 

@@ -20,13 +20,16 @@ def _instance(schema: dict[str, Any]) -> dict[str, Any]:
 
 @dataclass
 class FakeVLLM:
-    """`vllm serve Qwen/Qwen3-VL-8B-Instruct --limit-mm-per-prompt '{"image": N}' --max-model-len M`."""
+    """`vllm serve Qwen/Qwen3-VL-8B-Instruct --limit-mm-per-prompt '{"image": N, "video": V}' --max-model-len M`;
+    a video costs its frames in pairs, as Qwen3-VL merges them."""
 
     model: str = "Qwen/Qwen3-VL-8B-Instruct"
     image_limit: int = 24
+    video_limit: int = 1
     max_model_len: int = 262_144
     multimodal: bool = True
     tokens_per_image: int = 1200
+    tokens_per_video_frame: int = 384
     bodies: list[dict[str, Any]] = field(default_factory=list)
 
     def __call__(self, request: httpx.Request) -> httpx.Response:
@@ -37,11 +40,17 @@ class FakeVLLM:
         assert not any(k.startswith("guided_") for k in body), "guided_* fields were removed in vLLM v0.12.0"
         images = [p for m in body["messages"] if isinstance(m["content"], list) for p in m["content"]
                   if p["type"] == "image_url"]
-        if images and not self.multimodal:
+        videos = [p for m in body["messages"] if isinstance(m["content"], list) for p in m["content"]
+                  if p["type"] == "video_url"]
+        if (images or videos) and not self.multimodal:
             return self._error("Qwen/Qwen3-8B is not a multimodal model")
         if len(images) > self.image_limit:
             return self._error(f"At most {self.image_limit} image(s) may be provided in one prompt.")
-        tokens = len(json.dumps(body["messages"])) // 400 + self.tokens_per_image * len(images)
+        if len(videos) > self.video_limit:
+            return self._error(f"At most {self.video_limit} video(s) may be provided in one prompt.")
+        frames = [v["video_url"]["url"].count(",") for v in videos]  # video/jpeg: one base64 frame per comma
+        tokens = (len(json.dumps(body["messages"])) // 400 + self.tokens_per_image * len(images)
+                  + sum(self.tokens_per_video_frame * (n + n % 2) for n in frames))
         if tokens + body["max_tokens"] > self.max_model_len:
             return self._error(f"This model's maximum context length is {self.max_model_len} tokens. However, you "
                                f"requested {tokens + body['max_tokens']} tokens in the messages.")

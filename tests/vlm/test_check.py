@@ -37,20 +37,27 @@ async def test_every_request_kind_parses_on_the_simulated_vlm(scene_root: Path) 
     assert all(report["kinds"][k]["ok"] for k in KINDS)
 
 
-@pytest.mark.parametrize(("server", "failing", "reason"), [
-    (FakeVLLM(multimodal=False), ["scene_filter", "score", "verify_track", "select_mark"],
+@pytest.mark.parametrize(("server", "clip_as_video", "failing", "reason"), [
+    (FakeVLLM(multimodal=False), True, ["scene_filter", "score", "verify_track", "select_mark"],
      "the served model does not accept images"),
-    (FakeVLLM(max_model_len=16_384), ["verify_track"],
+    # the clip as one video: 23 frames cost 24 x 384 tokens, the candidate 1,200
+    (FakeVLLM(max_model_len=8_192), True, ["verify_track"],
      "context too small for 24 image(s): raise the server's --max-model-len"),
-    (FakeVLLM(image_limit=8), ["verify_track"],
+    (FakeVLLM(video_limit=0), True, ["verify_track"],
+     "the server takes at most 0 video(s) per prompt and the reference clip is sent as one: start vLLM with "
+     "--limit-mm-per-prompt '{\"image\": 24, \"video\": 1}'"),
+    # the clip as images (TAB_VLM_CLIP_AS_VIDEO=false): 24 full images
+    (FakeVLLM(max_model_len=16_384), False, ["verify_track"],
+     "context too small for 24 image(s): raise the server's --max-model-len"),
+    (FakeVLLM(image_limit=8), False, ["verify_track"],
      "the server takes at most 8 image(s) per prompt and this call has 24: start vLLM with "
      "--limit-mm-per-prompt '{\"image\": 24}'"),
 ])
 async def test_server_refusals_fail_with_their_reason(
-    scene_root: Path, server: FakeVLLM, failing: list[str], reason: str
+    scene_root: Path, server: FakeVLLM, clip_as_video: bool, failing: list[str], reason: str
 ) -> None:
     settings = Settings(TAB_DATA_DIR=scene_root, base_url="http://vllm/v1", model=server.model,
-                        structured_output="structured_outputs", parse_retries=0)
+                        structured_output="structured_outputs", parse_retries=0, clip_as_video=clip_as_video)
     backend = OpenAIBackend(settings, transport=httpx.MockTransport(server))
     ok, lines, report = await run_check(settings, backend, *frame_ref(scene_root, None, None))
     await backend.aclose()

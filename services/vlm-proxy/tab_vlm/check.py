@@ -3,7 +3,8 @@
 Builds the configured backend (TAB_VLM_*), checks it is reachable, then sends one request of each kind the method
 makes (query parse, scene filter, score, track verification, mark selection) through the proxy's service on a
 real frame of a registered scene, and requires each reply to parse. The track verification carries
-TAB_VLM_MAX_IMAGES images at full size, the most one call may carry, so a server whose `--limit-mm-per-prompt` or
+TAB_VLM_MAX_IMAGES pictures, the most one call may carry (a reference clip of all but one of them, as one video
+unless TAB_VLM_CLIP_AS_VIDEO=false, and the full-size candidate), so a server whose `--limit-mm-per-prompt` or
 `--max-model-len` is too small for that fails here, not in a job. One line per request kind gives its latency,
 images and tokens; a failure is one line saying why (unreachable server, a model without image input, too many
 images, context too small, an unparseable reply, a wrong checkpoint folder). The last stdout line is one JSON

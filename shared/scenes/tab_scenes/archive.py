@@ -50,7 +50,8 @@ def _tar_filter(member: tarfile.TarInfo, dest: str) -> tarfile.TarInfo:
     if member.issym() or member.islnk():
         raise SceneReadError("archive_unsafe", f"archive member is a link: {member.name!r}", {"member": member.name})
     try:
-        return tarfile.data_filter(member, dest).replace(mode=None, deep=False)
+        # mode=None skips the chmod (tarfile's documented filter convention; typeshed types the field as int)
+        return tarfile.data_filter(member, dest).replace(mode=None, deep=False)  # type: ignore[arg-type]
     except tarfile.FilterError as exc:
         # raised as ours: tarfile itself would skip a refused member silently at the default errorlevel
         raise SceneReadError("archive_unsafe", f"archive member is unsafe: {member.name!r} ({exc})",

@@ -44,7 +44,7 @@ def iou_xyxy_matrix(a: ArrayLike, b: ArrayLike) -> FloatArray:
     area_p = (p[:, 2] - p[:, 0]).clip(0) * (p[:, 3] - p[:, 1]).clip(0)
     area_g = (g[:, 2] - g[:, 0]).clip(0) * (g[:, 3] - g[:, 1]).clip(0)
     union = area_p[:, None] + area_g[None, :] - inter
-    out = np.zeros_like(inter)
+    out: FloatArray = np.zeros(inter.shape, dtype=np.float64)
     np.divide(inter, union, out=out, where=union > 0)
     return out
 

@@ -1,19 +1,19 @@
-"""The picture of the box: its 8 corners projected by the geometry service into a few frames, drawn with Pillow."""
+"""The picture of the box: its 8 corners projected by the geometry service into a few frames, drawn there by the
+vision service."""
 
 from __future__ import annotations
 
-import io
 import itertools
+import math
 from collections.abc import Sequence
 
-from PIL import Image, ImageDraw
-
-from tab_agent.pipeline.endpoints import GEOMETRY_PROJECT
+from tab_agent.pipeline.endpoints import GEOMETRY_PROJECT, VISION_BOX_VIEWS
 from tab_agent.pipeline.run import Run
-from tab_common.artifacts import atomic_write_bytes
 from tab_schemas.geometry import ProjectRequest, ProjectResponse
+from tab_schemas.vision import BoxView, BoxViewsRequest, BoxViewsResponse
 
-TILE = (648, 484)
+#: Frames the picture shows at most (`BoxViewsRequest.views`).
+MAX_VIEWS = 8
 
 
 def box_edges(corners: Sequence[Sequence[float]]) -> list[tuple[int, int]]:
@@ -31,29 +31,24 @@ def pick_frames(frames: Sequence[int], reference: int | None, count: int = 4) ->
 
 
 async def draw_box_views(run: Run, frames: Sequence[int]) -> str | None:
-    """Write jobs/<id>/box_views.png (2x2 tiles) and return its reference; None when there is no box."""
+    """Have jobs/<id>/box_views.png drawn (2x2 tiles) and return its reference; None when there is no box.
+
+    Geometry projects the corners, vision draws the edges (`POST /v1/box-views`): the agent never touches pixels.
+    """
     state = run.state
     if state.bbox is None or state.bbox.aabb is None or not frames:
         return None
     corners = state.bbox.aabb.corners
     proj = await run.meter.call("geometry", GEOMETRY_PROJECT, ProjectRequest(
         scene_id=state.scene.scene_id, points=corners, frames=list(frames)), ProjectResponse)
-    edges = box_edges(corners)
-    sheet = Image.new("RGB", (TILE[0] * 2, TILE[1] * ((len(proj.results) + 1) // 2)))
-    for k, fp in enumerate(proj.results):
-        with Image.open(run.ctx.data_root / state.color(fp.frame)) as src:
-            img = src.convert("RGB")
-        draw = ImageDraw.Draw(img)
-        for i, j in edges:
-            if fp.depths[i] > 0 and fp.depths[j] > 0:
-                draw.line([tuple(fp.pixels[i]), tuple(fp.pixels[j])], fill=(0, 255, 0), width=5)
-        draw.text((12, 12), f"frame {fp.frame}", fill=(255, 255, 0))
-        sheet.paste(img.resize(TILE), ((k % 2) * TILE[0], (k // 2) * TILE[1]))
-    buf = io.BytesIO()
-    sheet.save(buf, format="PNG")
-    ref = f"{run.job_dir_ref}/box_views.png"
-    atomic_write_bytes(run.ctx.data_root / ref, buf.getvalue())
-    return ref
+    views = [BoxView(frame=fp.frame, pixels=fp.pixels, depths=[d if math.isfinite(d) else -1.0 for d in fp.depths])
+             for fp in proj.results[:MAX_VIEWS]]
+    if not views:
+        return None
+    request = BoxViewsRequest(scene_id=state.scene.scene_id, views=views, edges=box_edges(corners),
+                              out=f"{run.job_dir_ref}/box_views.png")
+    drawn = await run.meter.call("vision", VISION_BOX_VIEWS, request, BoxViewsResponse)
+    return drawn.image
 
 
 __all__ = ["box_edges", "draw_box_views", "pick_frames"]

@@ -2,10 +2,10 @@
 
 The tools have one code path; what differs between the two schedules is data here, read where the tools
 decide how many frames go into one request, what is cached, how far a search goes and which shortcut may skip a
-model call. `AUTHORS` imitates the reference code (tab-reference-notes 1.3 and 5.3) so that `make bench`
-compares schedules on the same tools, planner and models; it is named after the paper's authors so that it is
-never confused with the pipeline's "reference view". Each field says which reference behaviour it imitates, and
-tests/agent/pipeline/test_schedule.py compares the two schedules' call logs on every one of them.
+model call. `AUTHORS` imitates the reference code (docs/reference-code.md#tools and #cost-per-query) so that
+`make bench` compares schedules on the same tools, planner and models; it is named after the paper's authors so
+that it is never confused with the pipeline's "reference view". Each field says which reference behaviour it
+imitates, and tests/agent/pipeline/test_schedule.py compares the two schedules' call logs on every one of them.
 """
 
 from __future__ import annotations
@@ -36,37 +36,38 @@ class Schedule:
 
     name: ScheduleName
     #: Frames per vision or VLM request (None: all of a step's frames in one request). The authors send one
-    #: frame per request, one request after the other (notes 1.3, tools 3-5; 5.3: batch 1).
+    #: frame per request, one request after the other (reference-code.md#tools, tools 3-5; #cost-per-query: batch 1).
     frames_per_request: int | None
     #: Segment each (frame, prompt, threshold) once per job and let the vision service reuse its result cache;
-    #: the authors run SAM3 again at every step, up to four times on a frame (notes 5.3).
+    #: the authors run SAM3 again at every step, up to four times on a frame (reference-code.md#cost-per-query).
     cache: bool
-    #: The coarse filter asks only for presence (scores, no masks); the authors' `masks_filter` (notes 1.3,
-    #: tool 3) does, and so segments again later; ours keeps the coarse filter's masks for every later step.
+    #: The coarse filter asks only for presence (scores, no masks); the authors' `masks_filter`
+    #: (reference-code.md#tools, tool 3) does, and so segments again later; ours keeps the coarse filter's masks
+    #: for every later step.
     coarse_presence_only: bool
-    #: Frames verified concurrently per STE step (1: the sequential rule, notes 1.3, tool 8).
+    #: Frames verified concurrently per STE step (1: the sequential rule, reference-code.md#tools, tool 8).
     ste_window: int
     #: Box overlap identifies the target in the next STE frame when it is unambiguous; the authors ask the
-    #: VLM for a mark id in every frame (notes 1.3, tool 8).
+    #: VLM for a mark id in every frame (reference-code.md#tools, tool 8).
     geometric_association: bool
     #: A frame with a single candidate instance is its id without a VLM call (the prompt's own override); the
-    #: authors ask every time (notes 1.3, tools 6, 8 and 10).
+    #: authors ask every time (reference-code.md#tools, tools 6, 8 and 10).
     single_candidate_shortcut: bool
-    #: Ranked views tried for the reference view (None: the whole ranked list, as the authors do; notes 1.3,
-    #: tool 6).
+    #: Ranked views tried for the reference view (None: the whole ranked list, as the authors do;
+    #: reference-code.md#tools, tool 6).
     view_tries: int | None
     #: The fine filter sees at most `GroundOptions.vlm_filter_max_frames` frames; the authors judge every coarse
-    #: frame (notes 1.3, tool 4; 5.3: M calls).
+    #: frame (reference-code.md#tools, tool 4; #cost-per-query: M calls).
     fine_filter_capped: bool
     #: Drop STE frames whose box misses the reference mask's projection (one geometry call, no model call);
     #: the reference code has no such check.
     off_target_check: bool
     #: Before reconstruction, segment every collected frame again and ask the VLM for the target's id (the
-    #: authors' tool 10, notes 1.3); ours reuses the masks STE already chose.
+    #: authors' tool 10, reference-code.md#tools); ours reuses the masks STE already chose.
     reidentify_collected: bool
     #: MGE keeps at most `GroundOptions.mge_max_frames` visible frames and segments them with point prompts in
-    #: one batch; the authors take every visible coarse frame (notes 2.4: C <= M) and choose among its
-    #: text-prompted instances.
+    #: one batch; the authors take every visible coarse frame (reference-code.md#geometric-expansion: C <= M) and
+    #: choose among its text-prompted instances.
     mge_capped_point_prompts: bool
     #: The fine filter's and the scoring's prompts open with one shared system prompt and the frame's image, so
     #: that a server with prefix caching computes each frame's image once for both judgments and for later
@@ -74,8 +75,8 @@ class Schedule:
     #: prompt before the image.
     shared_prompt_prefix: bool
     #: Frames the coarse filter segments at most, evenly spaced over the job's frames (None: every frame, as the
-    #: reference code's `masks_filter` does, notes 1.3 tool 3). Consecutive frames of a dense scan show nearly
-    #: the same view, so half of a 300-frame scan finds the same candidate views; the frames in between are
+    #: reference code's `masks_filter` does, reference-code.md#tools, tool 3). Consecutive frames of a dense scan
+    #: show nearly the same view, so half of a 300-frame scan finds the same candidate views; the frames in between are
     #: segmented when Semantic Temporal Expansion walks them or MGE picks them (among those next to a frame the
     #: coarse filter kept), from the same cache.
     coarse_probe_frames: int | None

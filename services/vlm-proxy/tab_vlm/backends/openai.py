@@ -94,6 +94,11 @@ def refused_structured_output(text: str) -> bool:
 def explain_refusal(status: int, text: str, *, images: int) -> str:
     """One line saying why the server refused a call and what to change, from vLLM's / OpenAI's error texts."""
     low = text.lower()
+    videos = re.search(r"at most (\d+) video", low)
+    if videos:
+        return (f"the server takes at most {videos.group(1)} video(s) per prompt and the reference clip is sent as "
+                f"one: start vLLM with --limit-mm-per-prompt '{{\"image\": {images}, \"video\": 1}}' or set "
+                f"TAB_VLM_CLIP_AS_VIDEO=false (server: {text})")
     limit = re.search(r"at most (\d+) image", low)
     if limit:
         return (f"the server takes at most {limit.group(1)} image(s) per prompt and this call has {images}: start "

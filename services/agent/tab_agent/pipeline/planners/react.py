@@ -21,11 +21,9 @@ from tab_agent.pipeline.planners.skill import SKILL, switches
 from tab_agent.pipeline.registry import ToolRegistry
 from tab_agent.pipeline.run import Run
 from tab_agent.pipeline.state import PipelineState
+from tab_schemas.errors import ABORT_CODES
 from tab_schemas.vlm import ChatMessage, ChatRequest, ChatResponse
 
-#: Failure codes an Abort may name; anything else is reported as 'aborted'.
-FAILURE_CODES = frozenset({"no_target_frames", "no_reference_view", "empty_reconstruction", "no_target_masks",
-                           "query_unparseable", "no_valid_frames"})
 _CODE = re.compile(r"[a-z_]+")
 
 
@@ -75,7 +73,7 @@ async def run_react(run: Run) -> None:
             if action.kind == "Abort":
                 code = next(iter(_CODE.findall(action.text)), "")
                 run.trace.new_step(action.thought, f"Abort[{action.text}]", raw_reply=reply)
-                code = code if code in FAILURE_CODES else "aborted"
+                code = code if code in ABORT_CODES else "aborted"  # anything else an Abort names
                 raise PipelineFailure(code, f"the planner aborted: {action.text}")
             if run.state.bbox is not None:
                 run.trace.new_step(action.thought, f"Finish[{action.text}]", raw_reply=reply)
@@ -91,4 +89,4 @@ async def run_react(run: Run) -> None:
     raise PipelineFailure("max_steps_reached", f"no Finish within {run.state.options.max_steps} steps")
 
 
-__all__ = ["FAILURE_CODES", "run_react", "skill_text", "system_prompt", "user_prompt"]
+__all__ = ["run_react", "skill_text", "system_prompt", "user_prompt"]

@@ -29,8 +29,8 @@ class MaskSetOut(StrictModel):
 async def segment_all_target_object(run: Run, _: NoArgs) -> MaskSetOut:
     """Masks of the target in every collected frame; the instances are already chosen, so no model call here.
 
-    The authors' schedule does what the reference code does (notes 1.3, tool 10): per candidate frame, SAM3
-    again, a marks image and a VLM id call, the frame skipped on -1 (`Schedule.reidentify_collected`).
+    The authors' schedule does what the reference code does (docs/reference-code.md#tools, tool 10): per candidate
+    frame, SAM3 again, a marks image and a VLM id call, the frame skipped on -1 (`Schedule.reidentify_collected`).
     """
     state = run.state
     tracks = state.collected

@@ -129,7 +129,8 @@ class VlmFilterArgs(StrictModel):
 
 async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
     """Ours: at most `vlm_filter_max_frames` frames spread over time, judged in one request (the VLM service
-    runs its frames concurrently). The authors judge every coarse frame, one request each (notes 1.3, tool 4)."""
+    runs its frames concurrently). The authors judge every coarse frame, one request each
+    (docs/reference-code.md#tools, tool 4)."""
     state = run.state
     cap = state.schedule.fine_filter_cap(state.options)
     picked = spread_pick(frame_set(run, args.frames), state.coarse_scores, cap)

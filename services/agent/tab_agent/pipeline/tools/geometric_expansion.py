@@ -32,7 +32,8 @@ from tab_schemas.geometry import (
 )
 from tab_schemas.vision import FrameInstances, Instance, PointPrompt, SegmentPointsRequest, SegmentPointsResponse
 
-#: Point-prompted frames per job at most: 300 coarse frames + 30 keeps the issue's 330 frame-prompt pairs.
+#: Point-prompted frames per job at most: 300 coarse frames + 30 keeps a job within the 330 frame-prompt pairs of
+#: docs/reference-code.md#our-budget.
 MGE_MAX_POINT_PROMPTS = 30
 #: Box IoU with a target-class instance that a point-prompted mask needs to be kept.
 MGE_CLASS_IOU = 0.5
@@ -144,8 +145,8 @@ def on_target(track: Track, fv: FrameVisibility) -> bool:
 
 def _text_masks(known: dict[int, FrameInstances], chosen: list[int], by_frame: dict[int, FrameVisibility]
                 ) -> list[Track]:
-    """The reference's mask choice from text-prompted instances (notes 2.4): the only instance, else one that
-    holds the projected prompts; a frame with neither is skipped."""
+    """The reference's mask choice from text-prompted instances (docs/reference-code.md#geometric-expansion): the
+    only instance, else one that holds the projected prompts; a frame with neither is skipped."""
     tracks: list[Track] = []
     for f in chosen:
         found = known[f].instances
