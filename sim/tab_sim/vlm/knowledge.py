@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from tab_scenes.boxes import iou_xyxy
 from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import list_scenes, load_scene
 from tab_scenes.views import ObjectView, frame_views
@@ -60,14 +61,6 @@ def normalise_text(text: str) -> str:
 def _thumbnail(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """(h, w, 3) float32 thumbnail; area resampling makes it insensitive to resize, JPEG and thin drawn boxes."""
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA).astype(np.float32)
-
-
-def box_iou(a: tuple[float, ...] | list[float], b: tuple[float, ...] | list[float]) -> float:
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 class SimKnowledge:
@@ -123,7 +116,7 @@ class SimKnowledge:
     def instance_in_box(self, scene_id: str, frame: int, box_xyxy: list[float], *, min_iou: float = 0.3) -> int | None:
         """The object whose mask bounding box best overlaps `box_xyxy` (colour pixels), if IoU >= `min_iou`."""
         stats = self._stats(scene_id, frame)
-        scored = [(box_iou(box_xyxy, b), stats.pixels[oid], oid) for oid, b in stats.boxes.items()]
+        scored = [(iou_xyxy(box_xyxy, b), stats.pixels[oid], oid) for oid, b in stats.boxes.items()]
         best = max(scored, default=None)
         return best[2] if best is not None and best[0] >= min_iou else None
 
@@ -161,4 +154,4 @@ class SimKnowledge:
             return self._thumbs[scene_id]
 
 
-__all__ = ["FrameMatch", "FrameStats", "SimKnowledge", "box_iou", "normalise_text"]
+__all__ = ["FrameMatch", "FrameStats", "SimKnowledge", "normalise_text"]

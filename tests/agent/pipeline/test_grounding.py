@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from tab_agent.pipeline import JobCancelled, PipelineFailure, run_grounding
-from tab_agent.pipeline.boxes import box_iou
 from tab_agent.pipeline.grounding import new_run
 from tab_agent.pipeline.planners.skill import SKILL
 from tab_agent.pipeline.schedule import MAX_VIEW_TRIES, STE_WINDOW
 from tab_agent.pipeline.state import Track
 from tab_agent.pipeline.tools.geometric_expansion import MGE_MAX_POINT_PROMPTS
 from tab_agent.pipeline.tools.temporal_expansion import _off_target
+from tab_scenes.boxes import iou_xyxy
 from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
@@ -298,7 +298,7 @@ async def test_ste_drops_a_touching_neighbour_whose_box_overlaps_the_target(scen
                                                                              pixels[f][b.id + 1]) < 3000:
                     continue
                 ta, tb = _track(root, "touch", f, im, a.id), _track(root, "touch", f, im, b.id)
-                if box_iou(ta.box_xyxy, tb.box_xyxy) >= 0.3:
+                if iou_xyxy(ta.box_xyxy, tb.box_xyxy) >= 0.3:
                     ref = next((g for g in images if g != f and pixels[g][a.id + 1] >= 8000), None)
                     other = next((g for g in images if g not in (f, ref) and pixels[g][a.id + 1] >= 8000), None)
                     if ref is not None and other is not None:

@@ -14,6 +14,7 @@ from tab_agent.pipeline.meter import Meter
 from tab_agent.pipeline.registry import ToolRegistry, ToolUsageError
 from tab_agent.pipeline.state import PipelineState
 from tab_agent.pipeline.trace import StepRecord, Trace
+from tab_common.artifacts import job_ref
 
 log = logging.getLogger(__name__)
 
@@ -29,8 +30,8 @@ class Run:
 
     @property
     def job_dir_ref(self) -> str:
-        """Artifact reference of this job's folder."""
-        return f"jobs/{self.ctx.job_id}"
+        """Artifact reference of this job's folder (without the trailing slash; files are `f"{ref}/name"`)."""
+        return job_ref(self.ctx.job_id).rstrip("/")
 
     @property
     def job_dir(self) -> Path:

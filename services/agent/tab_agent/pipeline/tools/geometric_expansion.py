@@ -15,12 +15,13 @@ from collections.abc import Sequence
 
 from pydantic import Field
 
-from tab_agent.pipeline.boxes import box_holds, box_iou
+from tab_agent.pipeline.boxes import box_holds
 from tab_agent.pipeline.endpoints import GEOMETRY_CENTROID, VISION_SEGMENT_POINTS
 from tab_agent.pipeline.registry import ToolUsageError
 from tab_agent.pipeline.run import Run
 from tab_agent.pipeline.state import Track
 from tab_agent.pipeline.tools.filter import segments
+from tab_scenes.boxes import iou_xyxy
 from tab_schemas.common import StrictModel
 from tab_schemas.geometry import (
     CentroidCompleteRequest,
@@ -164,7 +165,7 @@ def _instances_at(found: FrameInstances, prompts: Sequence[Sequence[float]]) -> 
 def _is_class_instance(found: FrameInstances, box: Sequence[float]) -> bool:
     """A point-prompted mask is kept only if it is one of the frame's target-class instances: a prompt that
     lands on an occluder or a neighbour yields another object's mask, which would pull the box away."""
-    return any(box_iou(box, i.box_xyxy) >= MGE_CLASS_IOU for i in found.instances)
+    return any(iou_xyxy(box, i.box_xyxy) >= MGE_CLASS_IOU for i in found.instances)
 
 
 __all__ = [

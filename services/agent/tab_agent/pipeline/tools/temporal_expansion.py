@@ -28,7 +28,6 @@ from typing import Generic, Literal, TypeVar
 
 from pydantic import Field
 
-from tab_agent.pipeline.boxes import box_iou
 from tab_agent.pipeline.endpoints import VLM_VERIFY_TRACK
 from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
@@ -38,6 +37,7 @@ from tab_agent.pipeline.tools.filter import segments
 from tab_agent.pipeline.tools.geometric_expansion import can_judge, cloud_support, on_target
 from tab_agent.pipeline.tools.parse import parsed_query
 from tab_agent.pipeline.tools.reference_view import mark_target, render_target, render_targets, track_of
+from tab_scenes.boxes import iou_xyxy
 from tab_schemas.common import StrictModel
 from tab_schemas.geometry import MaskedFrame
 from tab_schemas.vision import FrameInstances, Instance
@@ -121,7 +121,7 @@ def associate(previous: Track, frame: int, instances: FrameInstances) -> Track |
     best: Instance | None = None
     best_iou = MIN_ASSOCIATION_IOU
     for inst in instances.instances:
-        iou = box_iou(previous.box_xyxy, inst.box_xyxy)
+        iou = iou_xyxy(previous.box_xyxy, inst.box_xyxy)
         if iou >= best_iou:
             best, best_iou = inst, iou
     if best is None:
@@ -136,7 +136,7 @@ def is_clear_association(previous: Track, instances: FrameInstances) -> bool:
     With several same-class instances and a large camera move (sparse frames) the best-overlapping box can be a
     neighbour's; those frames go to the VLM's mark selection instead.
     """
-    overlaps = sorted((box_iou(previous.box_xyxy, i.box_xyxy) for i in instances.instances), reverse=True)
+    overlaps = sorted((iou_xyxy(previous.box_xyxy, i.box_xyxy) for i in instances.instances), reverse=True)
     if len(overlaps) == 1:
         return overlaps[0] >= MIN_ASSOCIATION_IOU
     return overlaps[0] >= CLEAR_ASSOCIATION_IOU and overlaps[1] == 0.0
