@@ -60,7 +60,8 @@ async def test_accounting_carries_usage_tokens_and_metrics_totals(frames_root: P
             "query": "a chair", "parsed": PARSED, "reference_clip": _frames(3)[:2], "candidate": _frames(3)[2]})
         acc = response.json()["accounting"]
         assert acc["model_calls"] == 1 and acc["images"] == 3 and acc["frames"] == 3
-        assert acc["prompt_tokens"] > 3 * 1200 and acc["completion_tokens"] >= 1
+        # the two-frame clip goes as one video (2 x 384 tokens), the candidate as an image (1,200), plus the text
+        assert acc["prompt_tokens"] > 2 * 384 + 1200 and acc["completion_tokens"] >= 1
         metrics = (await client.get("/metrics")).text
         assert 'tab_vlm_model_calls_total{kind="verify_track"}' in metrics
         assert 'tab_vlm_images_total{kind="verify_track"}' in metrics

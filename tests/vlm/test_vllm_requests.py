@@ -36,6 +36,9 @@ def frames_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _service(root: Path, server: FakeVLLM, **overrides: Any) -> VLMService:
+    # the clip as images (TAB_VLM_CLIP_AS_VIDEO=false): these tests are about image counts and pixel budgets;
+    # the video form is checked in tests/vlm/test_check.py and tests/vlm/test_prompts.py
+    overrides.setdefault("clip_as_video", False)
     settings = Settings(TAB_DATA_DIR=root, model="Qwen/Qwen3-VL-8B-Instruct", structured_output="structured_outputs",
                         parse_retries=0, **overrides)
     backend = OpenAIBackend(settings, transport=httpx.MockTransport(server))
