@@ -115,3 +115,14 @@ def test_reference_clip_as_one_video_keeps_each_frames_box() -> None:
     with pytest.raises(PromptError):
         build_messages("verify_track", [jpeg, jpeg, jpeg], video=VideoPart((jpeg,)), query=QUERY, parsed=PARSED,
                        reference=reference)
+
+
+def test_an_unknown_layout_is_refused_by_the_schema() -> None:
+    """A hostile `layout` never reaches the templates: the request model refuses it (the API answers 422)."""
+    from pydantic import ValidationError
+
+    from tab_schemas.vlm import SceneFilterRequest
+
+    with pytest.raises(ValidationError, match="layout"):
+        SceneFilterRequest(query="a chair", parsed=PARSED, frames=[{"frame": 0, "image": "scenes/s/0.jpg"}],
+                           layout="../../etc")  # type: ignore[arg-type]
