@@ -76,6 +76,26 @@ def test_deep_object_is_not_rejected_as_occluded_by_its_own_front(service: Geome
     assert REASONS[centroid_only.reason[0]] == "occluded"
 
 
+def test_anchors_behind_a_near_occluder_pass_but_give_no_prompt(service: GeometryService) -> None:
+    """A touching occluder 0.3 m before part of the object passes the paper's 0.4 m test; prompts and mask support
+    keep only anchors where the sensor reads the object's own surface (`surface_m`), so none lands on the occluder."""
+    inner = 0.8 * BOX_HALF  # off the face's border, where the patch reads the wall
+    face = _grid((-inner, inner), (-inner, inner), (BOX_Z[0], BOX_Z[0]), n=7)[:49]
+    scene, geom = service.scene("analytic")
+    depth = service.depth_m(scene, scene.frames[1]).copy()
+    w = depth.shape[1]
+    depth[:, : w // 2] -= 0.3  # an occluder before the left half of the image
+    camera = geom.camera(1)
+    test = check_anchors(face, face, geom.aligned_w2c(1), depth, camera, VisibilityParams(patch_px=0))
+    left = test.color_px[:, 0] < camera.color_size[0] / 2 - 2
+    right = test.color_px[:, 0] > camera.color_size[0] / 2 + 2
+    assert test.passed.all()
+    assert not test.on_surface[left].any() and test.on_surface[right].all()
+    reference = check_anchors(face, face, geom.aligned_w2c(1), depth, camera, VisibilityParams(patch_px=0,
+                                                                                                   surface_m=None))
+    assert (reference.on_surface == reference.passed).all()
+
+
 @pytest.mark.parametrize(
     ("offset", "reason"), [((5.0, 0.0, 0.0), "out_of_view"), ((0.0, 0.0, -2.5), "behind_camera")]
 )
@@ -103,11 +123,13 @@ def test_diversity_ranking_is_greedy_farthest_point() -> None:
     assert rank_by_diversity(feats, np.ones(4), feats[:1], cap=1) == [2]
 
 
-def test_mask_support_counts_the_passed_anchors_on_the_mask() -> None:
-    """The share of visible anchors on a mask tells the target's mask from a touching neighbour's."""
-    px = np.array([[10.0, 10.0], [12.0, 10.0], [30.0, 10.0], [50.0, 50.0], [11.0, 30.0]])
-    test = AnchorTest(passed=np.array([True, True, True, True, False]), reason=np.full(5, -1), color_px=px,
-                      observed_m=np.ones(5), anchor_z=np.ones(5))
+def test_mask_support_counts_the_on_surface_anchors_on_the_mask() -> None:
+    """The share of visible anchors on a mask tells the target's mask from a touching neighbour's; an anchor that
+    passed only within the occlusion tolerance (anchor 4: another surface read there) does not count."""
+    px = np.array([[10.0, 10.0], [12.0, 10.0], [30.0, 10.0], [50.0, 50.0], [11.0, 30.0], [25.0, 10.0]])
+    passed = np.array([True, True, True, True, False, True])
+    test = AnchorTest(passed=passed, on_surface=passed & (np.arange(6) != 5), reason=np.full(6, -1), color_px=px,
+                      observed_m=np.ones(6), anchor_z=np.ones(6))
     target = np.zeros((64, 64), dtype=bool)
     target[5:16, 5:16] = True
     neighbour = np.zeros((64, 64), dtype=bool)
@@ -115,6 +137,6 @@ def test_mask_support_counts_the_passed_anchors_on_the_mask() -> None:
     assert mask_support(test, target) == 0.5  # anchors 0 and 1 of the 4 that passed
     assert mask_support(test, neighbour) == 0.25  # anchor 2
     assert mask_support(test, target, radius_px=0) == 0.5
-    none_passed = AnchorTest(passed=np.zeros(5, bool), reason=np.zeros(5), color_px=px, observed_m=np.ones(5),
-                             anchor_z=np.ones(5))
+    none_passed = AnchorTest(passed=np.zeros(6, bool), on_surface=np.zeros(6, bool), reason=np.zeros(6), color_px=px,
+                             observed_m=np.ones(6), anchor_z=np.ones(6))
     assert mask_support(none_passed, target) is None

@@ -318,6 +318,7 @@ class GeometryService:
             border_px=opts.border_px,
             min_patch_valid=opts.min_patch_valid,
             front_radius_px=opts.front_radius_px,
+            surface_m=opts.surface_m,
         )
         centre = box_centre(cloud)
         anchors = sample_anchors(cloud, opts.num_anchors, opts.seed, centre=centre)

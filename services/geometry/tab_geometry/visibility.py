@@ -33,6 +33,7 @@ class VisibilityParams:
     border_px: int = 4
     min_patch_valid: float = 0.25
     front_radius_px: int = 8
+    surface_m: float | None = 0.15
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,9 @@ class AnchorTest:
 
     Attributes:
         passed: (K,) bool.
+        on_surface: (K,) bool, passed anchors where the sensor reads the object's own surface: observed depth within
+            `surface_m` of the object's front along the line of sight (and not past the anchor). All passed anchors
+            when `surface_m` is None (the reference's behaviour).
         reason: (K,) int index into REASONS for failed anchors, -1 for passed ones.
         color_px: (K, 2) float64 colour pixels (nan where behind the camera).
         observed_m: (K,) median patch depth, nan where there was none.
@@ -48,6 +52,7 @@ class AnchorTest:
     """
 
     passed: np.ndarray
+    on_surface: np.ndarray
     reason: np.ndarray
     color_px: np.ndarray
     observed_m: np.ndarray
@@ -131,7 +136,15 @@ def check_anchors(
     Returns:
         AnchorTest. An anchor is occluded if the observed depth d < front - epsilon, where front is the nearest depth
         of the object's own points projecting within `front_radius_px` of the anchor (at most the anchor's depth); it
-        is a mismatch if d > z + epsilon (the sensor sees past where the object should be).
+        is a mismatch if d > z + epsilon (the sensor sees past where the object should be). A passed anchor is on the
+        surface when front - surface_m <= d <= z + surface_m.
+
+    Why two tolerances: epsilon (0.4 m, the paper's) decides whether the frame sees the object at all and must
+    absorb depth noise, pose drift and a rough preliminary cloud; a point prompt or a mask-support probe needs more,
+    the object itself under the pixel. Where an anchor passes only because a touching occluder (a chair in front of
+    the target chair, 0.3 m nearer) or the supporting surface behind a small object (an ottoman under a tissue box)
+    lies within 0.4 m, a prompt there segments that other object; the ablation traced full-method losses to such
+    prompts (docs/geometry.md, "Surface anchors").
     """
     w_d, h_d = camera.depth_size
     w_c, h_c = camera.color_size
@@ -155,7 +168,13 @@ def check_anchors(
     reason = np.full(len(cam), -1)
     for code, flag in enumerate((behind, ~behind & ~in_view, no_depth, occluded, mismatch)):
         reason[(reason < 0) & flag] = code
-    return AnchorTest(passed=reason < 0, reason=reason, color_px=uv_c, observed_m=observed, anchor_z=z)
+    passed = reason < 0
+    on_surface = passed.copy()
+    if params.surface_m is not None:
+        with np.errstate(invalid="ignore"):
+            on_surface &= (observed >= front - params.surface_m) & (observed <= z + params.surface_m)
+    return AnchorTest(passed=passed, on_surface=on_surface, reason=reason, color_px=uv_c, observed_m=observed,
+                      anchor_z=z)
 
 
 def color_pixels(points: np.ndarray, w2c: np.ndarray, camera: CameraPair) -> np.ndarray:
@@ -204,12 +223,13 @@ MASK_SUPPORT_RADIUS_PX = 4
 
 
 def mask_support(test: AnchorTest, mask: np.ndarray, radius_px: int = MASK_SUPPORT_RADIUS_PX) -> float | None:
-    """Fraction of the passed anchors whose colour pixel lies on `mask` (within `radius_px`); None if none passed.
+    """Fraction of the on-surface anchors whose colour pixel lies on `mask` (within `radius_px`); None if none is.
 
     A box test cannot tell two touching chairs apart in an image where their boxes overlap; the mask can. A mask of
-    the target holds most visible anchors of the target's cloud, a neighbour's mask few of them.
+    the target holds most visible anchors of the target's cloud, a neighbour's mask few of them. Anchors where the
+    sensor reads another surface (an occluder in front) are left out: a neighbour's mask covers exactly those.
     """
-    px = test.color_px[test.passed]
+    px = test.color_px[test.on_surface]
     if len(px) == 0:
         return None
     hits = 0
@@ -220,8 +240,8 @@ def mask_support(test: AnchorTest, mask: np.ndarray, radius_px: int = MASK_SUPPO
 
 
 def ordered_prompts(test: AnchorTest, centre_px: np.ndarray) -> np.ndarray:
-    """(P, 2) colour pixels of the passed anchors, the one nearest `centre_px` (projected centroid) first."""
-    px = test.color_px[test.passed]
+    """(P, 2) colour pixels of the on-surface anchors, the one nearest `centre_px` (projected centroid) first."""
+    px = test.color_px[test.on_surface]
     if len(px) == 0 or not np.isfinite(centre_px).all():
         return px
     return px[np.argsort(((px - centre_px) ** 2).sum(axis=1), kind="stable")]

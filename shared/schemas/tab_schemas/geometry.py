@@ -154,6 +154,12 @@ class VisibilityOptions(StrictModel):
     front_radius_px: int = Field(
         default=8, ge=0, le=64, description="Object points projecting this close (depth px) set the anchor's front."
     )
+    surface_m: float | None = Field(
+        default=0.15, gt=0, le=5,
+        description="Point prompts and mask support use only the visible anchors where the sensor reads the object's "
+        "own surface: observed depth within this of the object's front along the ray. None: every visible anchor "
+        "(the reference). epsilon_m still decides visibility.",
+    )
     max_frames: int = Field(default=32, ge=1, le=2000, description="Cap on selected frames (the paper: 32).")
     seed: int = Field(default=0, ge=0, le=2**32 - 1)
 

@@ -42,6 +42,10 @@ class AsgiServiceClient:
         self._in_flight: dict[str, int] = {}
         self.headers = {"content-type": "application/json"}
 
+    def in_flight(self, path: str) -> int:
+        """Requests of `path` sent and not yet answered."""
+        return self._in_flight.get(path, 0)
+
     def grant(self, data_root: Path, job_id: str) -> None:
         """Send the write grant of `job_id` (what the worker's clients send for each job)."""
         self.headers.update(grant_headers(data_root, job_id))

@@ -107,8 +107,9 @@ def _noisy_settings() -> tuple[dict[str, str], dict[str, str]]:
 
 
 @pytest.mark.xfail(strict=True, reason="under the honest simulators the full method is not first on these 10 queries: "
-                   "mean IoU none 0.876, MGE only 0.925, STE only 0.894, full 0.910 (the report seeds' 120-query "
-                   "ablation, make ablation, is the figure that counts; see the README)")
+                   "mean IoU none 0.876, MGE only 0.922, STE only 0.894, full 0.908 (measured after the surface-anchor "
+                   "prompts and the shrink-guard removal; the report seeds' 120-query ablation, make ablation, is the "
+                   "figure that counts; see the README)")
 async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is_best(scenes: Scenes) -> None:
     # As `make ablation`: a 60-frame scene (30 are too sparse for temporal expansion to find adjacent views) and
     # its imperfect simulators (missed instances, spill, false positives, wrong VLM answers).
@@ -133,7 +134,7 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
                 ious.append(_iou(scenes, "synthN", q, r))
             means[row] = sum(ious) / len(ious)
     print("ablation mean IoU:", {k: round(v, 4) for k, v in means.items()})
-    # measured with the honest simulators: a 0.876, b (MGE only) 0.925, c (STE only) 0.894, d 0.910
+    # measured with the honest simulators: a 0.876, b (MGE only) 0.922, c (STE only) 0.894, d 0.908
     assert all(means["d"] > means[row] for row in "abc"), means
 
 

@@ -25,7 +25,7 @@ from tab_agent.pipeline.endpoints import (
     VLM_VERIFY_TRACK,
 )
 from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, SCHEDULES, Schedule
-from tab_agent.pipeline.tools import reference_view
+from tab_agent.pipeline.tools import reference_view, temporal_expansion
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
 from tests.agent.pipeline.stack import Clients, FakeContext, make_scene, service_stack
@@ -116,7 +116,10 @@ def test_cache_and_coarse_presence(runs: dict[str, Logged]) -> None:
 
 def test_ste_window_and_geometric_association(runs: dict[str, Logged]) -> None:
     ours, authors = runs["ours"], runs["authors"]
-    assert ours.peak.get(VLM_VERIFY_TRACK, 0) > 1 and authors.peak.get(VLM_VERIFY_TRACK, 0) == 1
+    # ours verifies a window of frames per step (against one clip, see test_ste_shared_window_clip); the authors
+    # one frame at a time
+    windows = Counter(tuple(c["frame"] for c in b["reference_clip"]) for b in ours.bodies(VLM_VERIFY_TRACK))
+    assert max(windows.values()) > 1 and authors.peak.get(VLM_VERIFY_TRACK, 0) == 1
     # the authors ask the VLM for a mark id in every STE frame before verifying it; ours associate by overlap
     verified = [b["candidate"]["frame"] for b in authors.bodies(VLM_VERIFY_TRACK)]
     picked = {b["image"]["frame"] for b in authors.bodies(VLM_SELECT_MARK)}
@@ -129,6 +132,53 @@ def test_single_candidate_shortcut(runs: dict[str, Logged]) -> None:
     # a unique-class query: ours never asks for the id of a lone candidate, the authors always do
     single = [b for b in authors.bodies(VLM_SELECT_MARK) if len(b["marks"]) == 1]
     assert single and not [b for b in ours.bodies(VLM_SELECT_MARK) if len(b["marks"]) == 1]
+
+
+async def test_ste_directions(scene: tuple[Path, ReferringQuery], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The authors walk backward after forward, with the forward frames in the backward clip; ours walks both at
+    once, each clip holding the reference view alone to start with."""
+    walks: dict[str, list[list[int]]] = {"ours": [], "authors": []}
+    original = temporal_expansion.expand_direction
+
+    async def recorded(start: Any, ahead: Any, clip: list[Any], **kw: Any) -> Any:
+        walks[current].append([t.frame for t in clip])
+        return await original(start, ahead, clip, **kw)
+
+    monkeypatch.setattr(temporal_expansion, "expand_direction", recorded)
+    root, q = scene
+    for current in ("ours", "authors"):
+        logged = await _run(root, q.description, current, f"walks_{current}")
+        assert logged.result is not None and logged.result.reference_frame is not None
+        ref = logged.result.reference_frame
+        forward, backward = walks[current][:2]  # the main expansion's two directions, in the order started
+        assert forward == [ref], current
+        if current == "ours":
+            assert backward == [ref]
+        else:
+            assert backward[0] == ref and len(backward) > 1  # the forward frames ride along
+
+
+def test_ste_shared_window_clip(runs: dict[str, Logged]) -> None:
+    """Ours shows every frame of a speculative window the same clip (one shared prompt prefix); the authors'
+    sequential walk shows each frame a clip one frame longer than the last."""
+    def clips(run: Logged) -> Counter[tuple[int, ...]]:
+        return Counter(tuple(c["frame"] for c in b["reference_clip"]) for b in run.bodies(VLM_VERIFY_TRACK))
+
+    assert max(clips(runs["ours"]).values()) > 1
+    assert max(clips(runs["authors"]).values()) == 1
+
+
+async def test_defer_doubtful_lone_candidate(scene: tuple[Path, ReferringQuery],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    """With every lone candidate doubtful (a bar above any score), ours tries the other ranked views first and
+    takes a deferred one last (recorded); the authors take the first ranked view with an id."""
+    monkeypatch.setattr(reference_view, "LONE_CANDIDATE_MIN_SCORE", 1.01)
+    root, q = scene
+    ours = await _run(root, q.description, "ours", "lone_ours")
+    authors = await _run(root, q.description, "authors", "lone_authors")
+    assert ours.result is not None and authors.result is not None
+    assert any(f.startswith("lone_doubtful_candidate_used:") for f in ours.result.fallbacks)
+    assert not any(f.startswith("lone_doubtful_candidate_used:") for f in authors.result.fallbacks)
 
 
 def test_fine_filter_cap(runs: dict[str, Logged]) -> None:
@@ -193,22 +243,51 @@ async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, 
     frames here, under the default of 150; 10 with a smaller probe) and the frames in between later, on demand;
     the authors' coarse filter segments every frame."""
     root, q = scene
-    first_ours = _frames(runs["ours"].bodies(VISION_SEGMENT)[0])
+    first_ours = sorted(f for b in runs["ours"].bodies(VISION_SEGMENT)[:2] for f in _frames(b))  # two halves
     assert len(first_ours) == 30 and OURS.coarse_probe_frames is not None and OURS.coarse_probe_frames > 30
     authors_coarse = [f for b in runs["authors"].bodies(VISION_SEGMENT) if b["presence_only"] for f in _frames(b)]
     assert sorted(set(authors_coarse)) == first_ours
     monkeypatch.setitem(SCHEDULES, "ours", replace(OURS, coarse_probe_frames=10))
     probed = await _run(root, q.description, "ours", "probe_ours")
     bodies = probed.bodies(VISION_SEGMENT)
-    assert probed.result is not None and len(_frames(bodies[0])) == 10
-    later = {f for b in bodies[1:] for f in _frames(b)}
-    assert later and not later & set(_frames(bodies[0]))  # in-between frames, each segmented once
+    coarse = {f for b in bodies[:2] for f in _frames(b)}
+    assert probed.result is not None and len(coarse) == 10
+    later = {f for b in bodies[2:] for f in _frames(b)}
+    assert later and not later & coarse  # in-between frames, each segmented once
+
+
+async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged]) -> None:
+    """Ours segments every other probed frame first and judges that half's picks on the VLM while the segmenter
+    works on the second half; the authors judge only after the whole coarse filter, picks from all of it."""
+    ours, authors = runs["ours"], runs["authors"]
+    halves = [_frames(b) for b in ours.bodies(VISION_SEGMENT)[:2]]
+    probe = sorted(halves[0] + halves[1])
+    assert halves == [probe[::2], probe[1::2]]
+    judged = {f for b in ours.bodies(VLM_SCENE_FILTER) for f in _frames(b)}
+    assert judged and judged <= set(halves[0])  # the first half holds more target frames than the cap (4) here
+    assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::2])
+    root, q = scene
+    segmenting: list[int] = []
+    async with service_stack(root, **PERFECT) as clients:
+        judge = clients.vlm.call
+
+        async def spy(path: str, body: Any, response: Any, **kw: Any) -> Any:
+            if path == VLM_SCENE_FILTER:
+                segmenting.append(clients.vision.in_flight(VISION_SEGMENT))
+            return await judge(path, body, response, **kw)
+
+        clients.vlm.call = spy  # type: ignore[method-assign]
+        ctx = FakeContext(job_id="early_overlap", data_root=root, clients=clients)
+        await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
+                                          options=GroundOptions(**OPTIONS)), ctx)
+    assert segmenting and segmenting[0] == 1  # the second half was being segmented when the judging started
 
 
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
-               "single_candidate_shortcut", "view_tries", "fine_filter_capped", "off_target_check",
-               "reidentify_collected", "mge_capped_point_prompts", "shared_prompt_prefix", "coarse_probe_frames"}
+               "single_candidate_shortcut", "defer_doubtful_lone_candidate", "ste_directions_concurrent",
+               "ste_shared_window_clip", "view_tries", "fine_filter_capped", "off_target_check", "reidentify_collected",
+               "mge_capped_point_prompts", "shared_prompt_prefix", "early_fine_filter", "coarse_probe_frames"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

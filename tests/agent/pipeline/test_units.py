@@ -60,6 +60,25 @@ async def test_a_direction_that_stops_at_once_wastes_at_most_the_first_window() 
     assert out.accepted == [] and out.stop == "vlm_no" and out.verified == START_WINDOW
 
 
+async def test_a_verifier_may_stop_at_its_first_no() -> None:
+    """Our schedule's verifier asks about a window's first frame alone and skips the rest on a NO: the walk stops
+    there as it would with every answer, and counts only the verifications made."""
+    async def prepare(prev: int, span: list[int]) -> list[int]:
+        return list(span)
+
+    async def verify(clip: list[int], cands: list[int]) -> list[bool]:
+        return [True] * len(cands) if len(clip) < 3 else [False]
+
+    out = await expand_direction(0, list(range(1, 40)), [0], budget=16, window=8, prepare=prepare, verify=verify)
+    assert out.accepted == [1, 2] and out.stop == "vlm_no" and out.verified == 3
+
+    async def short(clip: list[int], cands: list[int]) -> list[bool]:
+        return [True]
+
+    with pytest.raises(ValueError, match="only at a NO"):
+        await expand_direction(0, list(range(1, 40)), [0], budget=16, window=8, prepare=prepare, verify=short)
+
+
 async def test_expansion_never_collects_a_frame_twice() -> None:
     async def prepare(prev: int, span: list[int]) -> list[int]:
         return list(span)

@@ -59,6 +59,8 @@ async def run_grounding(request: GroundRequest, ctx: JobContext) -> GroundResult
         outcome = {"status": "aborted", "error": type(exc).__name__}
         raise
     finally:
+        if run.state.early_fine is not None:
+            run.state.early_fine.cancel()
         _write(run, "trace.json", run.trace.to_json(
             outcome=outcome, fallbacks=run.state.fallbacks, accounting=run.meter.accounting.model_dump(),
             timings=run.meter.timings))

@@ -53,6 +53,19 @@ class Schedule:
     #: A frame with a single candidate instance is its id without a VLM call (the prompt's own override); the
     #: authors ask every time (reference-code.md#tools, tools 6, 8 and 10).
     single_candidate_shortcut: bool
+    #: A ranked view whose only candidate scores under the segmenter's default threshold is tried after the other
+    #: ranked views (`tools.reference_view.LONE_CANDIDATE_MIN_SCORE`); the authors take the first view with an id.
+    defer_doubtful_lone_candidate: bool
+    #: STE walks forward and backward at the same time, each direction's clip holding the reference view and its
+    #: own accepted frames; the authors' Algorithm 1 walks backward after forward, the backward clip also holding
+    #: the forward frames (reference-code.md#tools, tool 8).
+    ste_directions_concurrent: bool
+    #: Every frame of a speculative STE window is verified against the clip as it stood when the window opened, the
+    #: first frame alone and the others after it, so that they find the shared prefix (system prompt, clip video)
+    #: in the server's prefix cache, and are skipped when the first says NO; the sequential rule shows frame t+k
+    #: the window's frames before it as well (`tools.temporal_expansion`), which makes every prompt's clip
+    #: different.
+    ste_shared_window_clip: bool
     #: Ranked views tried for the reference view (None: the whole ranked list, as the authors do;
     #: reference-code.md#tools, tool 6).
     view_tries: int | None
@@ -74,6 +87,11 @@ class Schedule:
     #: queries on the scene (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system
     #: prompt before the image.
     shared_prompt_prefix: bool
+    #: The coarse filter segments every other probed frame first and the rest after; the fine filter's VLM
+    #: judgments of the first half's picks run meanwhile (the VLM and the segmenter are different servers), topped
+    #: up from the second half when the first has fewer frames than the cap. The authors' skill finishes the
+    #: coarse filter before the fine filter starts (reference-code.md#tools, tools 3-4).
+    early_fine_filter: bool
     #: Frames the coarse filter segments at most, evenly spaced over the job's frames (None: every frame, as the
     #: reference code's `masks_filter` does, reference-code.md#tools, tool 3). Consecutive frames of a dense scan
     #: show nearly the same view, so half of a 300-frame scan finds the same candidate views; the frames in between are
@@ -106,15 +124,17 @@ class Schedule:
 
 OURS = Schedule(
     name="ours", frames_per_request=None, cache=True, coarse_presence_only=False, ste_window=STE_WINDOW,
-    geometric_association=True, single_candidate_shortcut=True, view_tries=MAX_VIEW_TRIES, fine_filter_capped=True,
+    geometric_association=True, single_candidate_shortcut=True, defer_doubtful_lone_candidate=True,
+    ste_directions_concurrent=True, ste_shared_window_clip=True, view_tries=MAX_VIEW_TRIES, fine_filter_capped=True,
     off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True, shared_prompt_prefix=True,
-    coarse_probe_frames=COARSE_PROBE_FRAMES,
+    early_fine_filter=True, coarse_probe_frames=COARSE_PROBE_FRAMES,
 )
 AUTHORS = Schedule(
     name="authors", frames_per_request=1, cache=False, coarse_presence_only=True, ste_window=1,
-    geometric_association=False, single_candidate_shortcut=False, view_tries=None, fine_filter_capped=False,
+    geometric_association=False, single_candidate_shortcut=False, defer_doubtful_lone_candidate=False,
+    ste_directions_concurrent=False, ste_shared_window_clip=False, view_tries=None, fine_filter_capped=False,
     off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False, shared_prompt_prefix=False,
-    coarse_probe_frames=None,
+    early_fine_filter=False, coarse_probe_frames=None,
 )
 SCHEDULES: dict[str, Schedule] = {s.name: s for s in (OURS, AUTHORS)}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from dataclasses import dataclass, field
 
 from tab_agent.pipeline.schedule import SCHEDULES, Schedule
@@ -24,6 +25,19 @@ class Track:
 
 
 @dataclass
+class EarlyFineFilter:
+    """The fine filter's judgments started while the coarse filter was still segmenting
+    (`Schedule.early_fine_filter`): the frames sent and the answers to come, for one coarse threshold."""
+
+    threshold: float
+    frames: list[int]
+    task: asyncio.Task[list[int]]
+
+    def cancel(self) -> None:
+        self.task.cancel()
+
+
+@dataclass
 class PipelineState:
     """What the tools have established so far for one job."""
 
@@ -37,6 +51,7 @@ class PipelineState:
     segments: dict[tuple[str, float, bool], dict[int, FrameInstances]] = field(default_factory=dict)
     frame_sets: dict[str, list[int]] = field(default_factory=dict)
     coarse_scores: dict[int, float] = field(default_factory=dict)
+    early_fine: EarlyFineFilter | None = None
     scores: dict[int, float] = field(default_factory=dict)
     reference: Track | None = None
     reference_score: float | None = None
@@ -87,4 +102,4 @@ class PipelineState:
         return [start, *sorted({t for t in self.options.threshold_steps if t < start}, reverse=True)]
 
 
-__all__ = ["PipelineState", "Track"]
+__all__ = ["EarlyFineFilter", "PipelineState", "Track"]

@@ -16,9 +16,6 @@ from tab_agent.pipeline.tools.reference_view import mark_target, track_of
 from tab_schemas.common import StrictModel
 from tab_schemas.geometry import BBoxRequest, BBoxResponse, MaskedFrame, ReconstructRequest, ReconstructResponse
 
-#: Relative loss of preliminary extent along an axis beyond which the final cloud is rejected as a fragment.
-FINAL_SHRINK_TOLERANCE = 0.2
-
 
 class MaskSetOut(StrictModel):
     masks: str = Field(description="Handle of the mask set; pass it to reconstruct_point_cloud.")
@@ -83,27 +80,14 @@ async def reconstruct_point_cloud(run: Run, args: ReconstructArgs) -> CloudOut:
         state.mask_sets["candidates"] = masks
         resp = await reconstruct(run, masks, out_ref)
     prelim = state.clouds.get("prelim")
-    if name == "final" and prelim is not None and prelim.status == "ok":
-        if resp.status != "ok":
-            run.fallback("final_cloud_empty:using_preliminary")
-            resp = prelim
-        elif _shrank(prelim, resp):
-            run.fallback("final_cloud_shrank:using_preliminary")
-            resp = prelim
+    if name == "final" and prelim is not None and prelim.status == "ok" and resp.status != "ok":
+        run.fallback("final_cloud_empty:using_preliminary")
+        resp = prelim
     if resp.status != "ok" or resp.cloud is None:
         raise PipelineFailure("empty_reconstruction", f"the {name} reconstruction is empty: {resp.reason}")
     state.clouds[name] = resp
     return CloudOut(cloud=name, status=resp.status, points=resp.stats.after_dbscan, frames=len(masks),
                     centroid=resp.stats.centroid, extent=resp.stats.extent, ply=resp.cloud)
-
-
-def _shrank(prelim: ReconstructResponse, final: ReconstructResponse) -> bool:
-    """The final mask set holds the preliminary one, so a sound fusion spans at least the preliminary extent;
-    a final cloud markedly smaller along an axis is a fragment that the cleaning kept (clusters split apart)."""
-    before, after = prelim.stats.extent, final.stats.extent
-    if before is None or after is None:
-        return False
-    return any(a < (1.0 - FINAL_SHRINK_TOLERANCE) * b for a, b in zip(after, before, strict=True))
 
 
 async def reconstruct(run: Run, masks: list[MaskedFrame], out: str) -> ReconstructResponse:
@@ -136,7 +120,6 @@ async def calculate_bbox(run: Run, args: BBoxArgs) -> BBoxOut:
 
 
 __all__ = [
-    "FINAL_SHRINK_TOLERANCE",
     "BBoxArgs",
     "BBoxOut",
     "CloudOut",

@@ -7,7 +7,9 @@ the target class's instances in a frame (reference view, temporal and geometric 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import asyncio
+from collections.abc import Coroutine, Sequence
+from typing import Any
 
 import numpy as np
 from pydantic import Field
@@ -16,6 +18,7 @@ from tab_agent.pipeline.context import PipelineFailure
 from tab_agent.pipeline.endpoints import VISION_DETECT, VISION_SEGMENT, VLM_SCENE_FILTER, VLM_SCORE
 from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.state import EarlyFineFilter
 from tab_agent.pipeline.tools.parse import parsed_query
 from tab_schemas.common import StrictModel
 from tab_schemas.vision import DetectRequest, DetectResponse, FrameInstances, SegmentRequest, SegmentResponse
@@ -79,10 +82,13 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
     if state.coarse_attempts and state.coarse_attempts[-1][1] == 0 and args.threshold < state.coarse_attempts[-1][0]:
         run.fallback(f"coarse_threshold_lowered:{state.coarse_attempts[-1][0]}->{args.threshold}")
     probe = state.schedule.coarse_probe(state.frames)
+    if state.early_fine is not None:  # judgments started for an earlier threshold's coarse set
+        state.early_fine.cancel()
+        state.early_fine = None
     if state.options.coarse == "detect":
         found = await _detect(run, probe, args.threshold)
     else:
-        found = await segments(run, probe, args.threshold, presence_only=state.schedule.coarse_presence_only)
+        found = await _coarse_segments(run, probe, args.threshold)
     kept = [f for f in probe if found[f].instances]
     state.coarse_attempts.append((args.threshold, len(kept)))
     state.threshold = args.threshold
@@ -93,6 +99,29 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
     return ObjectFilterOut(frames="coarse", count=len(kept), threshold=args.threshold,
                            first=kept[0] if kept else None, last=kept[-1] if kept else None,
                            lower_thresholds_left=left)
+
+
+async def _coarse_segments(run: Run, probe: list[int], threshold: float) -> dict[int, FrameInstances]:
+    """The coarse filter's segmentation; with `Schedule.early_fine_filter`, in two halves (every other probed
+    frame, then the rest), the fine filter's VLM judgments of the first half's picks running on the VLM server
+    while the segmenter works on the second half. The fine filter then reads those judgments (`vlm_filter`)."""
+    schedule, state = run.state.schedule, run.state
+    presence = schedule.coarse_presence_only
+    if not schedule.early_fine_filter or len(probe) < 2:
+        return await segments(run, probe, threshold, presence_only=presence)
+    first = await segments(run, probe[::2], threshold, presence_only=presence)
+    kept = [f for f in probe[::2] if first[f].instances]
+    if kept:
+        picked = spread_pick(kept, {f: _view_score(first[f]) for f in kept}, schedule.fine_filter_cap(state.options))
+        state.early_fine = EarlyFineFilter(threshold, picked, _background(_scene_filter(run, picked)))
+    return {**first, **await segments(run, probe[1::2], threshold, presence_only=presence)}
+
+
+def _background(judging: Coroutine[Any, Any, list[int]]) -> asyncio.Task[list[int]]:
+    """A task whose failure is read by `vlm_filter`, or dropped with the job (no 'never retrieved' warning)."""
+    task = asyncio.create_task(judging)
+    task.add_done_callback(lambda t: t.cancelled() or t.exception())
+    return task
 
 
 def _between_kept(frames: list[int], probed: set[int], kept: set[int]) -> list[int]:
@@ -133,18 +162,38 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
     (docs/reference-code.md#tools, tool 4)."""
     state = run.state
     cap = state.schedule.fine_filter_cap(state.options)
-    picked = spread_pick(frame_set(run, args.frames), state.coarse_scores, cap)
-    results = []
-    for chunk in state.schedule.chunks(picked):
-        body = SceneFilterRequest(query=state.request.query, parsed=parsed_query(run),
-                                  frames=[state.frame_image(f) for f in chunk], layout=state.schedule.prompt_layout)
-        results += (await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)).results
-    kept = [r.frame for r in results if r.status == "ok" and r.answer]
+    source = frame_set(run, args.frames)
+    early, state.early_fine = state.early_fine, None
+    if early is not None and (args.frames != "coarse" or early.threshold != state.threshold):
+        early.cancel()
+        early = None
+    if early is None:
+        picked = spread_pick(source, state.coarse_scores, cap)
+        kept = await _scene_filter(run, picked)
+    else:
+        # the judgments started during the coarse filter; fewer picks than the cap (a class seen in few frames)
+        # are topped up from the second half's frames
+        chosen = set(early.frames)
+        room = None if cap is None else cap - len(early.frames)
+        top_up = [] if room == 0 else spread_pick([f for f in source if f not in chosen], state.coarse_scores, room)
+        picked = sorted([*early.frames, *top_up])
+        kept = sorted([*await early.task, *(await _scene_filter(run, top_up) if top_up else [])])
     if not kept:
         run.fallback("fine_filter_empty:reverted_to_coarse")
         kept = picked
     state.frame_sets["fine"] = sorted(kept)
     return FramesOut(frames="fine", count=len(kept), first=min(kept), last=max(kept))
+
+
+async def _scene_filter(run: Run, frames: list[int]) -> list[int]:
+    """The frames the VLM says match the query's scene feature (the schedule's requests, in order)."""
+    state = run.state
+    results = []
+    for chunk in state.schedule.chunks(frames):
+        body = SceneFilterRequest(query=state.request.query, parsed=parsed_query(run),
+                                  frames=[state.frame_image(f) for f in chunk], layout=state.schedule.prompt_layout)
+        results += (await run.meter.call("vlm", VLM_SCENE_FILTER, body, SceneFilterResponse)).results
+    return [r.frame for r in results if r.status == "ok" and r.answer]
 
 
 class VlmScoreArgs(StrictModel):

@@ -24,6 +24,10 @@ from tab_schemas.common import StrictModel
 from tab_schemas.vision import FrameInstances, Instance, Mark, MarksRequest, MarksResponse
 from tab_schemas.vlm import FrameImage, MarkBox, SelectMarkRequest, SelectMarkResponse
 
+#: A frame whose only candidate scores below this is tried after the other ranked views: SAM3's default detection
+#: threshold, so the candidate is one only a lowered threshold admitted (often a false positive of a similar class).
+LONE_CANDIDATE_MIN_SCORE = 0.5
+
 
 class ArgmaxArgs(StrictModel):
     frames: str = Field(default="ranked", description="Ranked frame-set handle (vlm_score's output).")
@@ -38,26 +42,55 @@ class ArgmaxOut(StrictModel):
 
 
 async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
+    """The first ranked view where the VLM names the target among the marks.
+
+    The prompt's single-candidate override takes a lone mark without a choice, so a lone candidate the segmenter
+    itself doubts (`LONE_CANDIDATE_MIN_SCORE`) would be taken however wrong: the VLM ranked the frame for the
+    object it saw, not for the mark (the real scan's shelf, docs/evaluation.md). Such a view is deferred behind the
+    other ranked views and used only when none of them yields the target.
+    """
     state = run.state
     ranked = frame_set(run, args.frames)
     tried: list[int] = []
+    deferred: list[tuple[int, FrameInstances]] = []
     for frame in ranked[: state.schedule.view_tries]:
         tried.append(frame)
         found = (await segments(run, [frame], state.threshold))[frame]
         if not found.instances:
             run.fallback(f"no_instance_in_view:{frame}")
             continue
-        view, mark_id = await mark_target(run, frame, found)
-        if mark_id is None:
-            run.fallback(f"no_id_in_view:{frame}")
+        if _doubtful_lone_candidate(run, found):
+            deferred.append((frame, found))
             continue
-        inst = next(i for i in found.instances if i.id == mark_id)
-        state.reference = track_of(frame, inst)
-        state.reference_score = state.scores.get(frame)
-        state.marks_view = view
-        return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances),
-                         marks_view=view, tried=tried)
+        out = await _name_target(run, frame, found, tried)
+        if out is not None:
+            return out
+    for frame, found in deferred:
+        run.fallback(f"lone_doubtful_candidate_used:{frame}")
+        out = await _name_target(run, frame, found, tried)
+        if out is not None:
+            return out
     raise PipelineFailure("no_reference_view", "no ranked view holds an instance the VLM accepts", {"tried": tried})
+
+
+def _doubtful_lone_candidate(run: Run, found: FrameInstances) -> bool:
+    return (run.state.schedule.defer_doubtful_lone_candidate and len(found.instances) == 1
+            and found.instances[0].score < LONE_CANDIDATE_MIN_SCORE)
+
+
+async def _name_target(run: Run, frame: int, found: FrameInstances, tried: list[int]) -> ArgmaxOut | None:
+    """The reference view at `frame` if the VLM names a mark there (None, recorded, when it does not)."""
+    state = run.state
+    view, mark_id = await mark_target(run, frame, found)
+    if mark_id is None:
+        run.fallback(f"no_id_in_view:{frame}")
+        return None
+    inst = next(i for i in found.instances if i.id == mark_id)
+    state.reference = track_of(frame, inst)
+    state.reference_score = state.scores.get(frame)
+    state.marks_view = view
+    return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances), marks_view=view,
+                     tried=list(tried))
 
 
 async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str, int | None]:
@@ -119,6 +152,7 @@ async def render_targets(run: Run, tracks: Sequence[Track]) -> list[Track]:
 
 
 __all__ = [
+    "LONE_CANDIDATE_MIN_SCORE",
     "ArgmaxArgs",
     "ArgmaxOut",
     "TargetOut",

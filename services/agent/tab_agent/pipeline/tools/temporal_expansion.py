@@ -7,7 +7,12 @@ stop at the first NO, at a frame where the target has no instance, or at the bud
 is prepared at once (instances associated, target images rendered) and verified concurrently, frame t+k against
 clip + {t+1..t+k-1}: exactly the clip the sequential rule would show it if those frames were accepted. The accepted
 prefix up to the first NO is therefore the sequential rule's result; the only cost is at most w-1 wasted
-verifications per direction.
+verifications per direction. Our schedule departs from that on purpose (`Schedule.ste_shared_window_clip`): every
+frame of a window is shown the clip as the window opened, so the window's prompts share one prefix. The window's
+first frame is verified alone and the others after it: two requests that start together with a new prefix both
+compute it (vLLM caches a block once its prefill is done), while the later ones find it cached and prefill only
+their own image, and they are not sent at all when the first answer is NO. The clip still holds the reference view
+and the latest accepted frames.
 
 The window starts at `START_WINDOW` frames and doubles after every fully accepted window, up to `w`: model
 capacity is shared by the calls in flight, so a wasted verification costs as much time as a useful one, and a
@@ -57,7 +62,8 @@ StopReason = Literal["vlm_no", "no_instance", "budget", "end_of_video", "already
 #: Prepare candidates for frames ahead of `previous`: returns one item per frame for the longest prefix whose
 #: frames hold an instance of the target (association is geometric, so it is a pure local chain).
 Prepare = Callable[[T, Sequence[int]], Awaitable[list[T]]]
-#: Verify each candidate k against `clip + candidates[:k]`; answers in order.
+#: Verify the candidates in order; answers for all of them, or for a prefix that ends at the first NO (a verifier
+#: may stop there: the walk stops at the first NO anyway).
 Verify = Callable[[list[T], list[T]], Awaitable[list[bool]]]
 
 
@@ -99,11 +105,13 @@ async def expand_direction(
         if not candidates:
             return DirectionResult(accepted, "no_instance", verified)
         answers = await verify([*clip, *accepted], candidates)
-        verified += len(candidates)
-        for candidate, ok in zip(candidates, answers, strict=True):
+        verified += len(answers)
+        for candidate, ok in zip(candidates, answers, strict=False):
             if not ok:
                 return DirectionResult(accepted, "vlm_no", verified)
             accepted.append(candidate)
+        if len(answers) < len(candidates):
+            raise ValueError("a verifier may stop early only at a NO")
         if len(candidates) < len(span):
             return DirectionResult(accepted, "no_instance", verified)
         pos += len(span)
@@ -205,7 +213,8 @@ async def _off_target(run: Run, reference: Track, tracks: list[Track]) -> set[in
 
 async def _expand_from(run: Run, seed: Track, per_direction: int, collected: frozenset[int]
                        ) -> tuple[DirectionResult[Track], DirectionResult[Track]]:
-    """Forward, then backward from `seed`, over the job's frame order; the backward clip holds the forward frames."""
+    """Forward and backward from `seed` over the job's frame order: one after the other, the backward clip holding
+    the forward frames (Algorithm 1), or both at once (`Schedule.ste_directions_concurrent`)."""
     order = run.state.frames
     pos = order.index(seed.frame)
     window = run.state.schedule.ste_window
@@ -222,15 +231,32 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
         return await render_targets(run, chain)
 
     async def verify(clip: list[Track], candidates: list[Track]) -> list[bool]:
+        if not run.state.schedule.ste_shared_window_clip:
+            with run.meter.round():
+                return list(await asyncio.gather(*(_verify(run, [*clip, *candidates[:k]], c)
+                                                   for k, c in enumerate(candidates))))
+        # the window's first frame alone: its prompt puts the shared prefix (system prompt, clip) in the server's
+        # prefix cache, so the others prefill only their own image; on a NO they are not needed at all
         with run.meter.round():
-            return list(await asyncio.gather(*(_verify(run, [*clip, *candidates[:k]], c)
-                                               for k, c in enumerate(candidates))))
+            first = await _verify(run, clip, candidates[0])
+        if not first or len(candidates) == 1:
+            return [first]
+        with run.meter.round():
+            rest = await asyncio.gather(*(_verify(run, clip, c) for c in candidates[1:]))
+        return [first, *rest]
 
-    fwd = await expand_direction(seed, order[pos + 1:], [seed], budget=per_direction, window=window,
-                                 prepare=prepare, verify=verify, collected=collected)
-    done = collected | {t.frame for t in fwd.accepted}
-    bwd = await expand_direction(seed, order[:pos][::-1], [seed, *fwd.accepted], budget=per_direction,
-                                 window=window, prepare=prepare, verify=verify, collected=done)
+    def walk(ahead: Sequence[int], clip: list[Track], done: frozenset[int]) -> Awaitable[DirectionResult[Track]]:
+        return expand_direction(seed, ahead, clip, budget=per_direction, window=window, prepare=prepare,
+                                verify=verify, collected=done)
+
+    forward, backward = order[pos + 1:], order[:pos][::-1]
+    if run.state.schedule.ste_directions_concurrent:
+        # the two directions walk disjoint frames; only the backward clip's first frames differ from the
+        # sequential rule's (the reference view's neighbours instead of the forward frames)
+        fwd, bwd = await asyncio.gather(walk(forward, [seed], collected), walk(backward, [seed], collected))
+        return fwd, bwd
+    fwd = await walk(forward, [seed], collected)
+    bwd = await walk(backward, [seed, *fwd.accepted], collected | {t.frame for t in fwd.accepted})
     return fwd, bwd
 
 
