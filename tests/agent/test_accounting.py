@@ -73,8 +73,10 @@ async def test_live_view_and_result_agree_and_an_http_retry_is_not_a_model_call(
     assert router.failed == 1 and router.reached[FLAKY_PATH] == 1
     assert final.http_retries == 1 and final.parse_retries == 0
     assert final.by_kind["vlm.parse-query"] == 1 and final.requests_by_kind["vlm.parse-query"] == 1
-    # a batched VLM request is one request and several model calls
-    assert final.requests_by_kind["vlm.scene-filter"] == 1 < final.by_kind["vlm.scene-filter"]
+    # a batched VLM request is one request and several model calls (the fine filter's early batch, and its top-up
+    # from the coarse filter's second half when the first held fewer target frames than the cap)
+    assert final.requests_by_kind["vlm.scene-filter"] <= 2
+    assert final.requests_by_kind["vlm.scene-filter"] < final.by_kind["vlm.scene-filter"]
     assert final.vlm.model_calls == sum(n for k, n in final.by_kind.items() if k.startswith("vlm."))
     assert 0 < final.critical_path_s <= final.model_busy_s
     assert {"coarse_filter", "ste", "total", "queue_wait"} <= set(job.timings)
