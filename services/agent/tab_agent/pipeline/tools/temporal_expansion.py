@@ -15,9 +15,9 @@ their own image, and they are not sent at all when the first answer is NO. The c
 and the latest accepted frames.
 
 The window starts at `START_WINDOW` frames and doubles after every fully accepted window, up to `w`: model
-capacity is shared by the calls in flight, so a wasted verification costs as much time as a useful one, and a
-direction that stops early (most do, at an occlusion or the end of the object's visibility) should not have
-speculated far ahead.
+capacity is shared by the calls in flight, so a wasted verification costs model time (with the shared clip, its own
+image's prefill and decode), and a direction that stops early (most do, at an occlusion or the end of the object's
+visibility) should not have speculated far ahead.
 
 The target's instance in the next frame is found by box overlap with the previous one where that is unambiguous
 (`associate`, `is_clear_association`), else by the VLM's mark choice; `expand_from_secondary_view` runs the same
