@@ -135,7 +135,7 @@ def test_bad_options_are_422(client: TestClient) -> None:
 def test_a_hostile_surface_tolerance_is_a_422_with_a_code(client: TestClient, surface: str) -> None:
     """`VisibilityOptions.surface_m` (point prompts on the target's own surface) takes a positive metre value or
     null; NaN, infinities (JSON extensions Python's parser accepts), zero, negatives and strings are refused."""
-    body = ('{"scene_id": "analytic", "cloud": "jobs/http/none.ply", "options": {"surface_m": %s}}' % surface)
+    body = '{"scene_id": "analytic", "cloud": "jobs/http/none.ply", "options": {"surface_m": ' + surface + "}}"
     resp = client.post("/v1/centroid-complete", content=body, headers={"content-type": "application/json"})
     assert resp.status_code == 422, resp.text
     assert resp.json()["error"]["code"]
