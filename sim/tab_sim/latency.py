@@ -18,7 +18,8 @@ VLM (the paper's Qwen3-VL-32B, Implementation Details), served by vLLM with cont
     16-token blocks only, least recently used out first, blocks available once the request that computed them
     finished its prefill (two concurrent requests with one new prefix both compute it).
 Vision (SAM3, 848M parameters): one batch at a time per replica (later requests queue), a batch of n frames
-  costing `VISION_BATCH_S + VISION_FRAME_S * n`.
+  costing `VISION_BATCH_S + VISION_FRAME_S * n`, where a frame whose image embedding the replica still holds
+  (tab_vision.embeddings) costs `VISION_HEAD_FRAME_S` instead of `VISION_FRAME_S`.
 
 Where the constants come from (public figures, rounded):
   * PREFILL 6,000 tokens/s: prefill is compute-bound at ~2 x 32e9 = 64 GFLOP per token; an H100 SXM gives
@@ -35,6 +36,13 @@ Where the constants come from (public figures, rounded):
   * VISION 30 ms per frame in a batch, 60 ms per batch: SAM3's paper reports ~30 ms per image (100+ objects) on
     an H200; a hosted SAM3 (docs.prodia.com, inference.sam3.segment.v1) measures ~88 ms per single-image request
     on an H100, i.e. ~60 ms of per-request cost on top of the per-image compute.
+  * VISION HEAD 3 ms per frame with a reused embedding: the share of a frame's multiply-adds outside the vision
+    encoder, from SAM3's published configuration (facebook/sam3 config.json, as in keras_hub's sam3_pcs): the
+    ViT (32 layers, width 1024, MLP 4736, 72 x 72 patches of a 1008 px image, windows of 24 x 24 but 4 global
+    layers) is ~2,700 GMAC; the DETR encoder (6 layers, width 256, MLP 2048, over the 72 x 72 level), the
+    decoder (6 layers, 200 queries) and the mask head's upsampling (3 x 3 convolutions at 72^2, 144^2, 288^2)
+    are ~205 GMAC together, 7%; rounded up to 10% of 30 ms (`sam3_head_share`), and the same for the point
+    prompts' tracker head, which is smaller still.
 """
 
 from __future__ import annotations
@@ -50,6 +58,7 @@ DECODE_S_PER_TOKEN = 0.025
 CALL_OVERHEAD_S = 0.03
 VISION_BATCH_S = 0.06
 VISION_FRAME_S = 0.03
+VISION_HEAD_FRAME_S = 0.003
 PREFIX_CACHE_TOKENS = 120_000
 #: vLLM's KV block size: only whole blocks of a prefix are cached and reused.
 BLOCK_TOKENS = 16
@@ -218,6 +227,20 @@ class VLMLatency:
         return prefill + self.decode_s_per_token * completion_tokens
 
 
+def sam3_head_share() -> float:
+    """Share of one frame's SAM3 multiply-adds outside the vision encoder (the part a reused image embedding does
+    not save), from the published configuration (module docstring). Attention counts QK^T and AV."""
+    patches, width, mlp = 72 * 72, 1024, 4736
+    vit = sum(patches * (4 * width**2 + 2 * width * mlp) + patches * 2 * width * (patches if layer in (7, 15, 23, 31)
+              else 24 * 24) for layer in range(32))
+    d, ffn, queries, text_tokens = 256, 2048, 201, 32
+    encoder = 6 * (patches * (8 * d**2 + 2 * d * ffn) + patches * 2 * d * (patches + text_tokens))
+    decoder = 6 * (queries * (8 * d**2 + 2 * d * ffn) + queries * 2 * d * (patches + queries))
+    mask_head = (72**2 + 144**2 + 288**2) * 9 * d**2 + 200 * 288**2 * d
+    head = encoder + decoder + mask_head
+    return head / (vit + head)
+
+
 def bench_env() -> dict[str, str]:
     """The environment that turns both simulators' latency models on with the constants above."""
     return {
@@ -227,6 +250,7 @@ def bench_env() -> dict[str, str]:
         "TAB_SIMVLM_PREFIX_CACHE_TOKENS": str(PREFIX_CACHE_TOKENS),
         "TAB_VISION_ORACLE_BATCH_COST_S": str(VISION_BATCH_S),
         "TAB_VISION_ORACLE_FRAME_COST_S": str(VISION_FRAME_S),
+        "TAB_VISION_ORACLE_HEAD_FRAME_COST_S": str(VISION_HEAD_FRAME_S),
     }
 
 
@@ -238,9 +262,11 @@ __all__ = [
     "PREFIX_CACHE_TOKENS",
     "VISION_BATCH_S",
     "VISION_FRAME_S",
+    "VISION_HEAD_FRAME_S",
     "PrefixCache",
     "ProcessorSharing",
     "PromptPart",
     "VLMLatency",
     "bench_env",
+    "sam3_head_share",
 ]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +100,17 @@ class ResultCache:
     def put(self, scene_id: str, backend: str, kind: str, frame: int, entry: CacheEntry) -> None:
         path = self._dir(scene_id, backend, kind, frame) / f"{entry.key}.json"
         atomic_write_bytes(path, entry.model_dump_json().encode())
+
+    def generation(self, scene_id: str) -> str:
+        """The scene's cache generation: a random id written with its first entry (`cache/vision/<scene>/
+        GENERATION`). Emptying the scene's folder starts a new one, and what replicas keep in memory about the
+        scene (tab_vision.embeddings) is keyed by it, so one `rm -r` empties every layer of the scene's cache."""
+        path = self.data_root / CACHE_DIR / scene_id / "GENERATION"
+        try:
+            return path.read_text().strip()
+        except FileNotFoundError:
+            atomic_write_bytes(path, uuid.uuid4().hex.encode())
+            return path.read_text().strip()
 
 
 __all__ = ["CACHE_DIR", "CacheEntry", "ResultCache", "cache_key", "encode_mask_png"]

@@ -109,7 +109,8 @@ def check_backend(name: str, settings: Settings, scene: SceneModel, record: Fram
             torch.cuda.reset_peak_memory_stats()
         registry = BackendRegistry(settings)
         registry.add(backend)
-        service = VisionService(settings.data_dir, registry, batch_size=settings.batch_size)
+        service = VisionService(settings.data_dir, registry, batch_size=settings.batch_size,
+                                embedding_cache_mb=settings.embedding_cache_mb)
         _run(service, name, backend.kinds, scene, record, prompt)
         start = time.perf_counter()
         found, summary = _run(service, name, backend.kinds, scene, record, prompt)

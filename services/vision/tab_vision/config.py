@@ -37,6 +37,10 @@ class Settings(ServiceSettings):
         default="auto", description="Model dtype; 'auto' = bfloat16 on GPU, float32 on CPU."
     )
     batch_size: int = Field(default=8, ge=1, le=256, description="Frames per model forward pass.")
+    embedding_cache_mb: int = Field(
+        default=16384, ge=0, le=1 << 20, description="Memory for reused per-frame image embeddings, on the model's "
+        "device (tab_vision.embeddings; SAM3: ~56 MB a frame, so 16 GiB holds a ~290-frame scan); 0: off."
+    )
     mask_threshold: float = Field(default=0.5, ge=0.0, le=1.0, description="Mask probability binarisation level.")
     dedupe_iou: float = Field(
         default=0.7, ge=0.0, le=1.0, description="Drop an instance overlapping a better one above this mask/box IoU."
@@ -72,6 +76,10 @@ class Settings(ServiceSettings):
     )
     oracle_frame_cost_s: float = Field(
         default=0.0, ge=0, description="Oracle simulator latency model: seconds per frame (benchmarks)."
+    )
+    oracle_head_frame_cost_s: float | None = Field(
+        default=None, ge=0, description="Oracle simulator latency model: seconds per frame whose image embedding "
+        "is reused (benchmarks); unset: as a frame from pixels."
     )
 
     @field_validator("backends", mode="before")

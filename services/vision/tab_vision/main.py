@@ -44,7 +44,8 @@ def create_app(settings: Settings | None = None, registry: BackendRegistry | Non
         if registry is None:
             await run_in_threadpool(reg.load)
         app.state.registry = reg
-        app.state.vision = VisionService(settings.data_dir, reg, batch_size=settings.batch_size)
+        app.state.vision = VisionService(settings.data_dir, reg, batch_size=settings.batch_size,
+                                         embedding_cache_mb=settings.embedding_cache_mb)
         app.state.limit = ConcurrencyLimit(settings.max_concurrency, settings.retry_after_s)
         yield
 

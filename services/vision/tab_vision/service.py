@@ -42,6 +42,7 @@ from tab_schemas.vision import (
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.cache import CACHE_DIR, CacheEntry, ResultCache, cache_key, frame_key
+from tab_vision.embeddings import EmbeddingCache, SceneEmbeddings
 from tab_vision.marks import BoxViewSpec, MarkSpec, render_box_views, render_marks
 
 CACHE_LOOKUPS = Counter("tab_vision_cache_total", "Per-frame cache lookups", ["endpoint", "result"])
@@ -83,11 +84,19 @@ class _Work:
 
 
 class VisionService:
-    def __init__(self, data_root: Path, registry: BackendRegistry, batch_size: int = 8) -> None:
+    def __init__(self, data_root: Path, registry: BackendRegistry, batch_size: int = 8,
+                 embedding_cache_mb: int = 0) -> None:
         self.data_root = data_root
         self.registry = registry
         self.batch_size = batch_size
         self.cache = ResultCache(data_root)
+        self.embeddings = EmbeddingCache(embedding_cache_mb * 2**20)
+
+    def _embeddings(self, scene_id: str, use_cache: bool) -> SceneEmbeddings | None:
+        """The scene's image embeddings a request may reuse: none with `use_cache: false` or no capacity."""
+        if not use_cache or self.embeddings.capacity_bytes <= 0:
+            return None
+        return SceneEmbeddings(self.embeddings, scene_id, self.cache.generation(scene_id))
 
     # ---- inputs -------------------------------------------------------------------------------------------
     def scene(self, scene_id: str) -> SceneModel:
@@ -194,9 +203,10 @@ class VisionService:
         prompt = " ".join(req.prompt.split())
         key = cache_key(backend=backend.identity, prompt=norm_prompt(prompt), threshold=req.threshold)
         with_masks = not req.presence_only
+        embeddings = self._embeddings(req.scene_id, req.use_cache)
 
         def run(batch: Sequence[FrameInput]) -> list[list[Detection]]:
-            return backend.segment(batch, prompt, req.threshold, with_masks)
+            return backend.segment(batch, prompt, req.threshold, with_masks, embeddings=embeddings)
 
         results, work = self._per_frame("segment", "segment", backend.name, frames, key, req.use_cache,
                                         with_masks, run)
@@ -235,6 +245,7 @@ class VisionService:
         keys = [frame_key(cache_key(backend=backend.identity, points=q.points, labels=q.labels, box=q.box_xyxy), f)
                 for q, f in zip(queries, frames, strict=True)]
         work = _Work()
+        embeddings = self._embeddings(req.scene_id, req.use_cache)
         answers: dict[int, tuple[Instance | None, bool]] = {}
         todo: list[int] = []
         for i, (f, key) in enumerate(zip(frames, keys, strict=True)):
@@ -251,7 +262,7 @@ class VisionService:
             bf, bq = [frames[i] for i in batch], [queries[i] for i in batch]
             n_images = len({f.record.index for f in bf})
             dets = self._call(backend.name, "segment_points", n_images,
-                              lambda bf=bf, bq=bq: backend.segment_points(bf, bq))
+                              lambda bf=bf, bq=bq: backend.segment_points(bf, bq, embeddings=embeddings))
             work.model_calls += 1
             work.computed += n_images
             for i, d in zip(batch, dets, strict=True):

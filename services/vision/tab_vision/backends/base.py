@@ -10,12 +10,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import Literal, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
 from tab_scenes.io import read_color
 from tab_schemas.scene import FrameRecord, SceneModel
+
+if TYPE_CHECKING:  # tab_vision.embeddings reads FrameInput from here
+    from tab_vision.embeddings import SceneEmbeddings
 
 BackendKind = Literal["segment", "segment_points", "detect"]
 
@@ -85,15 +88,19 @@ class Backend(Protocol):
 @runtime_checkable
 class TextSegmenter(Backend, Protocol):
     def segment(
-        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
+        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool,
+        embeddings: SceneEmbeddings | None = None,
     ) -> list[list[Detection]]:
-        """Every instance of `prompt` per frame with score > threshold, best first, de-duplicated."""
+        """Every instance of `prompt` per frame with score > threshold, best first, de-duplicated; image
+        embeddings read from and kept in `embeddings` where given (tab_vision.embeddings)."""
 
 
 @runtime_checkable
 class PointSegmenter(Backend, Protocol):
-    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
-        """One mask per (frame, query) pair (same length lists); None when nothing is there."""
+    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery],
+                       embeddings: SceneEmbeddings | None = None) -> list[Detection | None]:
+        """One mask per (frame, query) pair (same length lists); None when nothing is there; image embeddings
+        as for `TextSegmenter.segment`."""
 
 
 @runtime_checkable

@@ -19,6 +19,7 @@ from tab_common.checkpoints import CheckpointSpec, folder_fingerprint
 from tab_scenes.boxes import iou_xyxy_matrix
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
 from tab_vision.backends.loader import Placement, load_pretrained
+from tab_vision.embeddings import SceneEmbeddings
 from tab_vision.postprocess import greedy_nms, mask_iou_matrix
 
 _WARMUP_HW = (240, 320)
@@ -34,6 +35,44 @@ def _clip_box(box: Sequence[float], size_hw: tuple[int, int]) -> tuple[float, fl
 def _float_outputs(outputs: Any, names: Sequence[str]) -> Any:
     """Copy of a ModelOutput with the named tensors in float32 (post-processing thresholds in full precision)."""
     return type(outputs)(**{n: getattr(outputs, n).float() for n in names if getattr(outputs, n, None) is not None})
+
+
+def _slice_features(features: Any, i: int) -> Any:
+    """Item `i` of a batch of features (a tensor, or a list/tuple of them), as its own batch of one (a copy, so
+    that a kept item does not pin the whole batch's memory)."""
+    if isinstance(features, torch.Tensor):
+        return features[i : i + 1].clone()
+    if isinstance(features, list | tuple):
+        return type(features)(_slice_features(f, i) for f in features)
+    return features
+
+
+def _slice_output(output: Any, i: int) -> Any:
+    """Item `i` of a ModelOutput of batched features, every tensor field sliced."""
+    return type(output)(**{k: _slice_features(v, i) for k, v in output.items()})
+
+
+def _cat_features(items: Sequence[Any]) -> Any:
+    if isinstance(items[0], torch.Tensor):
+        return torch.cat(list(items))
+    if isinstance(items[0], list | tuple):
+        return type(items[0])(_cat_features(parts) for parts in zip(*items, strict=True))
+    return items[0]
+
+
+def _cat_outputs(outputs: Sequence[Any]) -> Any:
+    """Batches of one ModelOutput type joined along the batch axis, field by field."""
+    return type(outputs[0])(**{k: _cat_features([o[k] for o in outputs]) for k in outputs[0]})
+
+
+def _nbytes(features: Any) -> int:
+    if isinstance(features, torch.Tensor):
+        return features.element_size() * features.nelement()
+    if isinstance(features, list | tuple):
+        return sum(_nbytes(f) for f in features)
+    if hasattr(features, "values"):
+        return sum(_nbytes(v) for v in features.values())
+    return 0
 
 
 class _HFBackend:
@@ -90,13 +129,32 @@ class Sam3TextBackend(_HFBackend):
     output_settings = ("mask_threshold", "dedupe_iou")
 
     def segment(
-        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
+        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool,
+        embeddings: SceneEmbeddings | None = None,
     ) -> list[list[Detection]]:
-        images = self._images(frames)
-        inputs = self.processor(images=images, text=[prompt] * len(images), return_tensors="pt")
-        sizes = [tuple(int(v) for v in s) for s in inputs["original_sizes"].tolist()]
-        outputs = self._forward(**self._to_device(inputs))
-        return self.postprocess(outputs, sizes, threshold, label=prompt)
+        if embeddings is None:
+            images = self._images(frames)
+            inputs = self.processor(images=images, text=[prompt] * len(images), return_tensors="pt")
+            sizes = [tuple(int(v) for v in s) for s in inputs["original_sizes"].tolist()]
+            outputs = self._forward(**self._to_device(inputs))
+            return self.postprocess(outputs, sizes, threshold, label=prompt)
+        vision = _cat_outputs(self._vision_features(frames, embeddings))
+        text = self.processor(text=[prompt] * len(frames), return_tensors="pt")
+        outputs = self._forward(vision_embeds=vision, **self._to_device(text))
+        return self.postprocess(outputs, [f.size_hw for f in frames], threshold, label=prompt)
+
+    def _vision_features(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings) -> list[Any]:
+        """Each frame's `get_vision_features` output: reused where `embeddings` holds it, the rest in one pass."""
+        found = [embeddings.get(self.identity, f) for f in frames]
+        missing = [i for i, v in enumerate(found) if v is None]
+        if missing:
+            pixels = self.processor(images=[frames[i].image for i in missing], return_tensors="pt")["pixel_values"]
+            with self._lock, torch.inference_mode():
+                batch = self.model.get_vision_features(pixel_values=self._to_device({"p": pixels})["p"])
+            for j, i in enumerate(missing):
+                found[i] = _slice_output(batch, j)
+                embeddings.put(self.identity, frames[i], found[i], _nbytes(found[i]))
+        return found
 
     def postprocess(
         self, outputs: Any, sizes: Sequence[tuple[int, int]], threshold: float, label: str | None = None
@@ -137,7 +195,8 @@ class _PointBackend(_HFBackend):
 
     kinds: tuple[BackendKind, ...] = ("segment_points",)
 
-    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
+    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery],
+                       embeddings: SceneEmbeddings | None = None) -> list[Detection | None]:
         slots: dict[tuple[str, int], int] = {}
         unique: list[FrameInput] = []
         groups: dict[tuple[int, int, bool], list[int]] = {}
@@ -148,12 +207,12 @@ class _PointBackend(_HFBackend):
                 unique.append(f)
             groups.setdefault((slots[key], len(q.points), q.box_xyxy is not None), []).append(i)
         inputs = self.processor(images=self._images(unique), return_tensors="pt")
-        embeddings = self._embed(inputs["pixel_values"])
+        per_frame = self._frame_embeddings(unique, inputs["pixel_values"], embeddings)
         out: list[Detection | None] = [None] * len(queries)
         for (slot, _, _), idx in groups.items():
             sizes = {k: inputs[k][slot : slot + 1] for k in ("original_sizes", "reshaped_input_sizes") if k in inputs}
             prompts = self._prompt_inputs([queries[i] for i in idx], sizes)
-            outputs = self._forward(image_embeddings=self._select(embeddings, slot), **self._to_device(prompts),
+            outputs = self._forward(image_embeddings=per_frame[slot], **self._to_device(prompts),
                                     multimask_output=False)
             for i, det in zip(idx, self.postprocess(outputs, sizes), strict=True):
                 out[i] = det
@@ -165,11 +224,19 @@ class _PointBackend(_HFBackend):
         with self._lock, torch.inference_mode():
             return self.model.get_image_embeddings(pixels)
 
-    @staticmethod
-    def _select(embeddings: Any, slot: int) -> Any:
-        if isinstance(embeddings, torch.Tensor):
-            return embeddings[slot : slot + 1]
-        return [e[slot : slot + 1] for e in embeddings]
+    def _frame_embeddings(self, frames: Sequence[FrameInput], pixel_values: torch.Tensor,
+                          embeddings: SceneEmbeddings | None) -> list[Any]:
+        """Each frame's image embedding (batch of one): reused where `embeddings` holds it, the rest encoded in
+        one vision-encoder pass."""
+        found = [embeddings.get(self.identity, f) if embeddings is not None else None for f in frames]
+        missing = [i for i, v in enumerate(found) if v is None]
+        if missing:
+            batch = self._embed(pixel_values[missing])
+            for j, i in enumerate(missing):
+                found[i] = _slice_features(batch, j)
+                if embeddings is not None:
+                    embeddings.put(self.identity, frames[i], found[i], _nbytes(found[i]))
+        return found
 
     def _prompt_inputs(self, queries: Sequence[PointQuery], sizes: dict[str, torch.Tensor]) -> dict[str, Any]:
         """Prompt tensors of one image with one mask per query, normalised by the processor."""

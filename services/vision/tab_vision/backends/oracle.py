@@ -13,6 +13,8 @@ profile. Everything is deterministic per (seed, scene, frame, prompt, object). `
 so the result cache never serves one configuration's answers to another. A latency model lets benchmarks
 stand in for a GPU: `batch_cost_s + frame_cost_s * frames` per call, one call at a time per backend (a GPU runs
 one batch at a time, so concurrent requests queue; tab_sim.latency), the simulator's own work hidden inside it.
+A frame whose image embedding the request may reuse (tab_vision.embeddings: the same cache, capacity and keys as
+the model backends, holding a marker of the model's embedding size) costs `head_frame_cost_s` instead.
 """
 
 from __future__ import annotations
@@ -36,9 +38,13 @@ from tab_scenes.views import ObjectView, frame_views
 from tab_scenes.vocabulary import match_class, words
 from tab_schemas.groundtruth import GroundTruth
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
+from tab_vision.embeddings import SceneEmbeddings
 
 # Fields of OracleConfig that only delay answers; every other field changes them and so enters the identity.
-_LATENCY_FIELDS = frozenset({"batch_cost_s", "frame_cost_s"})
+_LATENCY_FIELDS = frozenset({"batch_cost_s", "frame_cost_s", "head_frame_cost_s"})
+#: Bytes of one frame's SAM3 image embedding, which the simulator's cache entries stand for: the FPN levels the
+#: heads read (288^2 + 144^2 + 72^2 + 36^2 positions x 256 channels) in bf16 (tab_sim.latency).
+SAM3_EMBEDDING_BYTES = (288**2 + 144**2 + 72**2 + 36**2) * 256 * 2
 _MASK_CACHE_SIZE = 256
 _VIEW_CACHE_SIZE = 8192
 
@@ -131,6 +137,7 @@ class OracleConfig:
     min_pixels: int = 1
     batch_cost_s: float = 0.0
     frame_cost_s: float = 0.0
+    head_frame_cost_s: float | None = None  # None: a reused embedding saves nothing
 
 
 def _rng(*parts: object) -> np.random.Generator:
@@ -214,12 +221,28 @@ class OracleBackend:
     def realistic(self) -> bool:
         return self.config.profile == "realistic"
 
+    def batch_cost(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings | None = None,
+                   encoder: str = "") -> float:
+        """Modeled seconds of one batch: `batch_cost_s` plus, per distinct frame, `frame_cost_s`, or
+        `head_frame_cost_s` where `embeddings` holds the frame's embedding for `encoder` (else it is kept now)."""
+        c = self.config
+        unique = list({f.record.index: f for f in frames}.values())
+        head = c.frame_cost_s if c.head_frame_cost_s is None else c.head_frame_cost_s
+        owner = f"{self.identity}|{encoder}"
+        reused = 0
+        if embeddings is not None:
+            for f in unique:
+                if embeddings.get(owner, f) is not None:
+                    reused += 1
+                else:
+                    embeddings.put(owner, f, True, SAM3_EMBEDDING_BYTES)
+        return c.batch_cost_s + c.frame_cost_s * (len(unique) - reused) + head * reused
+
     @contextmanager
-    def _modeled_gpu(self, n_frames: int) -> Iterator[None]:
-        """One batch on the modeled GPU: batches run one at a time and each takes `batch_cost_s + frame_cost_s *
-        n` in all. The simulator's own CPU work runs inside that time, not after it: it stands for no cost of
-        the model, so a benchmark measures the modeled GPU (or the simulator, only where it is slower)."""
-        cost = self.config.batch_cost_s + self.config.frame_cost_s * n_frames
+    def _modeled_gpu(self, cost: float) -> Iterator[None]:
+        """One batch of `cost` seconds on the modeled GPU, batches one at a time. The simulator's own CPU work
+        runs inside that time, not after it: it stands for no cost of the model, so a benchmark measures the
+        modeled GPU (or the simulator, only where it is slower)."""
         if cost <= 0:
             yield
             return
@@ -311,21 +334,23 @@ class OracleBackend:
         return Detection(score=score, box_xyxy=box, mask=mask, label=label)
 
     def segment(
-        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool
+        self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool,
+        embeddings: SceneEmbeddings | None = None,
     ) -> list[list[Detection]]:
-        with self._modeled_gpu(len(frames)):
+        with self._modeled_gpu(self.batch_cost(frames, embeddings, "detector")):
             return [self._instances(f, prompt, threshold, with_masks) for f in frames]
 
     def detect(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float
     ) -> list[list[Detection]]:
-        with self._modeled_gpu(len(frames)):
+        with self._modeled_gpu(self.batch_cost(frames)):
             return [self._instances(f, prompt, threshold, with_masks=False) for f in frames]
 
-    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery]) -> list[Detection | None]:
+    def segment_points(self, frames: Sequence[FrameInput], queries: Sequence[PointQuery],
+                       embeddings: SceneEmbeddings | None = None) -> list[Detection | None]:
         """The instance under the first positive point inside the image, else the one filling most of the box;
         the same error model as text prompts (misses by size and occlusion, boundary error, spill)."""
-        with self._modeled_gpu(len(frames)):
+        with self._modeled_gpu(self.batch_cost(frames, embeddings, "tracker")):
             return [self._under(f, q) for f, q in zip(frames, queries, strict=True)]
 
     def _under(self, frame: FrameInput, query: PointQuery) -> Detection | None:
@@ -351,5 +376,5 @@ class OracleBackend:
         return self._detection(frame, object_id, self._score(view, rng), None, with_masks=True, rng=rng)
 
 
-__all__ = ["CONFUSABLE", "REALISTIC", "OracleBackend", "OracleConfig", "OracleProfile", "RealisticErrors",
-           "match_class", "oracle_identity"]
+__all__ = ["CONFUSABLE", "REALISTIC", "SAM3_EMBEDDING_BYTES", "OracleBackend", "OracleConfig", "OracleProfile",
+           "RealisticErrors", "match_class", "oracle_identity"]

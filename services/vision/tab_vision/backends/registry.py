@@ -38,6 +38,7 @@ def oracle_config(settings: Settings) -> OracleConfig:
         false_positive_rate=s.oracle_false_positive_rate, score=s.oracle_score,
         false_positive_score=s.oracle_false_positive_score, score_jitter=s.oracle_score_jitter,
         min_pixels=s.oracle_min_pixels, batch_cost_s=s.oracle_batch_cost_s, frame_cost_s=s.oracle_frame_cost_s,
+        head_frame_cost_s=s.oracle_head_frame_cost_s,
     )
 
 
