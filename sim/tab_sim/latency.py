@@ -18,7 +18,7 @@ VLM (the paper's Qwen3-VL-32B, Implementation Details), served by vLLM with cont
     16-token blocks only, least recently used out first, blocks available once the request that computed them
     finished its prefill (two concurrent requests with one new prefix both compute it).
 Vision (SAM3, 848M parameters): one batch at a time per replica (later requests queue), a batch of n frames
-  costing `VISION_BATCH_S + VISION_FRAME_S * n`, where a frame whose image embedding the replica still holds
+  costing `VISION_BATCH_S + VISION_FRAME_S * n`, where a frame whose ViT trunk output the replica still holds
   (tab_vision.embeddings) costs `VISION_HEAD_FRAME_S` instead of `VISION_FRAME_S`.
 
 Where the constants come from (public figures, rounded):
@@ -36,13 +36,13 @@ Where the constants come from (public figures, rounded):
   * VISION 30 ms per frame in a batch, 60 ms per batch: SAM3's paper reports ~30 ms per image (100+ objects) on
     an H200; a hosted SAM3 (docs.prodia.com, inference.sam3.segment.v1) measures ~88 ms per single-image request
     on an H100, i.e. ~60 ms of per-request cost on top of the per-image compute.
-  * VISION HEAD 3 ms per frame with a reused embedding: the share of a frame's multiply-adds outside the vision
-    encoder, from SAM3's published configuration (facebook/sam3 config.json, as in keras_hub's sam3_pcs): the
-    ViT (32 layers, width 1024, MLP 4736, 72 x 72 patches of a 1008 px image, windows of 24 x 24 but 4 global
-    layers) is ~2,700 GMAC; the DETR encoder (6 layers, width 256, MLP 2048, over the 72 x 72 level), the
-    decoder (6 layers, 200 queries) and the mask head's upsampling (3 x 3 convolutions at 72^2, 144^2, 288^2)
-    are ~205 GMAC together, 7%; rounded up to 10% of 30 ms (`sam3_head_share`), and the same for the point
-    prompts' tracker head, which is smaller still.
+  * VISION HEAD 4 ms per frame whose ViT trunk output is reused: the share of a frame's multiply-adds after the
+    trunk, from SAM3's published configuration (facebook/sam3 config.json, as in keras_hub's sam3_pcs;
+    `sam3_head_share`): the ViT (32 layers, width 1024, MLP 4736, 72 x 72 patches of a 1008 px image, windows of
+    24 x 24 but 4 global layers) is ~2,700 GMAC; the FPN neck (transposed convolutions up to 288 x 288 and a 3 x 3
+    convolution per level, ~107 GMAC), the DETR encoder (6 layers, width 256, MLP 2048, over the 72 x 72 level),
+    the decoder (6 layers, 200 queries) and the mask head's upsampling (~205 GMAC together) are 10.4%; rounded up
+    to 4 of 30 ms (13%). The point prompts' tracker has its own neck and a smaller head: the same 4 ms.
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ DECODE_S_PER_TOKEN = 0.025
 CALL_OVERHEAD_S = 0.03
 VISION_BATCH_S = 0.06
 VISION_FRAME_S = 0.03
-VISION_HEAD_FRAME_S = 0.003
+VISION_HEAD_FRAME_S = 0.004
 PREFIX_CACHE_TOKENS = 120_000
 #: vLLM's KV block size: only whole blocks of a prefix are cached and reused.
 BLOCK_TOKENS = 16
@@ -228,17 +228,23 @@ class VLMLatency:
 
 
 def sam3_head_share() -> float:
-    """Share of one frame's SAM3 multiply-adds outside the vision encoder (the part a reused image embedding does
-    not save), from the published configuration (module docstring). Attention counts QK^T and AV."""
+    """Share of one frame's SAM3 multiply-adds after the ViT trunk (what a reused trunk output does not save), from
+    the published configuration (module docstring). Attention counts QK^T and AV; a 2 x 2 transposed convolution
+    of stride 2 costs 4 x in x out per input position."""
     patches, width, mlp = 72 * 72, 1024, 4736
     vit = sum(patches * (4 * width**2 + 2 * width * mlp) + patches * 2 * width * (patches if layer in (7, 15, 23, 31)
               else 24 * 24) for layer in range(32))
     d, ffn, queries, text_tokens = 256, 2048, 201, 32
+    up = patches * 4 * width * (width // 2)  # 72^2 -> 144^2, 1024 -> 512 channels
+    neck = (up + 144**2 * 4 * (width // 2) * d + 288**2 * (d * d + 9 * d * d)  # level 4x
+            + up + 144**2 * ((width // 2) * d + 9 * d * d)  # level 2x
+            + patches * (width * d + 9 * d * d)  # level 1x
+            + 36**2 * (width * d + 9 * d * d))  # level 0.5x
     encoder = 6 * (patches * (8 * d**2 + 2 * d * ffn) + patches * 2 * d * (patches + text_tokens))
     decoder = 6 * (queries * (8 * d**2 + 2 * d * ffn) + queries * 2 * d * (patches + queries))
     mask_head = (72**2 + 144**2 + 288**2) * 9 * d**2 + 200 * 288**2 * d
-    head = encoder + decoder + mask_head
-    return head / (vit + head)
+    after_trunk = neck + encoder + decoder + mask_head
+    return after_trunk / (vit + after_trunk)
 
 
 def bench_env() -> dict[str, str]:

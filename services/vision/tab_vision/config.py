@@ -38,8 +38,8 @@ class Settings(ServiceSettings):
     )
     batch_size: int = Field(default=8, ge=1, le=256, description="Frames per model forward pass.")
     embedding_cache_mb: int = Field(
-        default=16384, ge=0, le=1 << 20, description="Memory for reused per-frame image embeddings, on the model's "
-        "device (tab_vision.embeddings; SAM3: ~56 MB a frame, so 16 GiB holds a ~290-frame scan); 0: off."
+        default=8192, ge=0, le=1 << 20, description="Memory for reused per-frame image embeddings, on the model's "
+        "device (tab_vision.embeddings; SAM3's ViT output is ~11 MB a frame, so 8 GiB holds ~790 frames); 0: off."
     )
     mask_threshold: float = Field(default=0.5, ge=0.0, le=1.0, description="Mask probability binarisation level.")
     dedupe_iou: float = Field(

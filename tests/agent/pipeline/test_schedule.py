@@ -6,6 +6,7 @@ difference asserted here is one decision the `Schedule` object makes.
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -24,7 +25,7 @@ from tab_agent.pipeline.endpoints import (
     VLM_SELECT_MARK,
     VLM_VERIFY_TRACK,
 )
-from tab_agent.pipeline.schedule import AUTHORS, MAX_VIEW_TRIES, OURS, SCHEDULES, Schedule
+from tab_agent.pipeline.schedule import AUTHORS, EARLY_FINE_STRIDE, MAX_VIEW_TRIES, OURS, SCHEDULES, Schedule
 from tab_agent.pipeline.tools import reference_view, temporal_expansion
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
@@ -158,6 +159,56 @@ async def test_ste_directions(scene: tuple[Path, ReferringQuery], monkeypatch: p
             assert backward[0] == ref and len(backward) > 1  # the forward frames ride along
 
 
+async def test_ste_prepare_ahead(scene: tuple[Path, ReferringQuery], monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ours prepares the next STE window (segments, mark choices, target images) while the VLM verifies the
+    current one; the authors prepare a frame only after the previous frame's answer."""
+    walks: dict[str, list[list[str]]] = {"ours": [], "authors": []}  # one event log per direction walked
+    original = temporal_expansion.expand_direction
+
+    async def recorded(start: Any, ahead: Any, clip: list[Any], *, prepare: Any, verify: Any, **kw: Any) -> Any:
+        log: list[str] = []
+        walks[current].append(log)
+
+        async def logged_prepare(previous: Any, span: Any) -> Any:
+            log.append("prepare")
+            return await prepare(previous, span)
+
+        async def logged_verify(shown: Any, candidates: Any) -> Any:
+            log.append("verify")
+            answers = await verify(shown, candidates)
+            log.append("answered")
+            return answers
+
+        return await original(start, ahead, clip, prepare=logged_prepare, verify=logged_verify, **kw)
+
+    monkeypatch.setattr(temporal_expansion, "expand_direction", recorded)
+    root, _ = scene
+    queries = [ReferringQuery.model_validate(q)
+               for q in json.loads((root / "scenes" / "synthS" / "gt" / "queries.json").read_text())]
+    for i, q in enumerate(queries):  # the first query whose expansion goes past its first window in our walk
+        current = "ours"
+        walks["ours"].clear()
+        logged = await _run(root, q.description, current, f"ahead_ours_{i}")
+        if any(log.count("answered") > 1 for log in walks["ours"]):
+            break
+    current = "authors"
+    logged = await _run(root, q.description, current, "ahead_authors")
+    assert logged.result is not None and logged.result.reference_frame is not None
+
+    def overlapped(name: str) -> int:
+        """Preparations that started while the same walk's verification was waiting for its answer."""
+        count = 0
+        for log in walks[name]:
+            waiting = 0
+            for event in log:
+                waiting += {"verify": 1, "answered": -1}.get(event, 0)
+                count += event == "prepare" and waiting > 0
+        return count
+
+    assert overlapped("ours") > 0
+    assert overlapped("authors") == 0 and sum(log.count("prepare") for log in walks["authors"]) > 1
+
+
 def test_ste_shared_window_clip(runs: dict[str, Logged]) -> None:
     """Ours shows every frame of a speculative window the same clip (one shared prompt prefix); the authors'
     sequential walk shows each frame a clip one frame longer than the last."""
@@ -243,7 +294,7 @@ async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, 
     frames here, under the default of 150; 10 with a smaller probe) and the frames in between later, on demand;
     the authors' coarse filter segments every frame."""
     root, q = scene
-    first_ours = sorted(f for b in runs["ours"].bodies(VISION_SEGMENT)[:2] for f in _frames(b))  # two halves
+    first_ours = sorted(f for b in runs["ours"].bodies(VISION_SEGMENT)[:2] for f in _frames(b))  # two parts
     assert len(first_ours) == 30 and OURS.coarse_probe_frames is not None and OURS.coarse_probe_frames > 30
     authors_coarse = [f for b in runs["authors"].bodies(VISION_SEGMENT) if b["presence_only"] for f in _frames(b)]
     assert sorted(set(authors_coarse)) == first_ours
@@ -257,15 +308,15 @@ async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, 
 
 
 async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged]) -> None:
-    """Ours segments every other probed frame first and judges that half's picks on the VLM while the segmenter
-    works on the second half; the authors judge only after the whole coarse filter, picks from all of it."""
+    """Ours segments every third probed frame first and judges that part's picks on the VLM while the segmenter
+    works on the rest; the authors judge only after the whole coarse filter, picks from all of it."""
     ours, authors = runs["ours"], runs["authors"]
-    halves = [_frames(b) for b in ours.bodies(VISION_SEGMENT)[:2]]
-    probe = sorted(halves[0] + halves[1])
-    assert halves == [probe[::2], probe[1::2]]
+    parts = [_frames(b) for b in ours.bodies(VISION_SEGMENT)[:2]]
+    probe = sorted(parts[0] + parts[1])
+    assert EARLY_FINE_STRIDE == 3 and parts == [probe[::3], [f for i, f in enumerate(probe) if i % 3]]
     judged = {f for b in ours.bodies(VLM_SCENE_FILTER) for f in _frames(b)}
-    assert judged and judged <= set(halves[0])  # the first half holds more target frames than the cap (4) here
-    assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::2])
+    assert judged and judged <= set(parts[0])  # the first part holds more target frames than the cap (4) here
+    assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::3])
     root, q = scene
     segmenting: list[int] = []
     async with service_stack(root, **PERFECT) as clients:
@@ -280,14 +331,15 @@ async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[
         ctx = FakeContext(job_id="early_overlap", data_root=root, clients=clients)
         await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
                                           options=GroundOptions(**OPTIONS)), ctx)
-    assert segmenting and segmenting[0] == 1  # the second half was being segmented when the judging started
+    assert segmenting and segmenting[0] == 1  # the rest was being segmented when the judging started
 
 
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
                "single_candidate_shortcut", "defer_doubtful_lone_candidate", "ste_directions_concurrent",
-               "ste_shared_window_clip", "view_tries", "fine_filter_capped", "off_target_check", "reidentify_collected",
+               "ste_shared_window_clip", "ste_prepare_ahead", "view_tries", "fine_filter_capped", "off_target_check",
+               "reidentify_collected",
                "mge_capped_point_prompts", "shared_prompt_prefix", "early_fine_filter", "coarse_probe_frames"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

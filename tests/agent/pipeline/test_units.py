@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import json
 import random
@@ -47,6 +48,47 @@ async def test_speculative_windows_collect_what_the_sequential_rule_collects(see
     assert spec.stop == seq.stop
     assert len(spec.accepted) <= 16
     assert spec.verified - seq.verified <= window - 1
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("window", [1, 2, 5])
+async def test_preparing_ahead_collects_what_the_walk_collects_and_overlaps_verification(seed: int,
+                                                                                          window: int) -> None:
+    """`prepare_ahead` (ours) prepares the next window during the current verification: the same frames, the
+    same stop, and the next window's preparation started before the verification answered whenever the walk
+    went on; a preparation that the walk does not use is cancelled, never left running."""
+    has_instance, yes = _world(seed)
+    events: list[str] = []
+    running: set[asyncio.Task[object]] = set()
+
+    async def prepare(prev: int, span: list[int]) -> list[int]:
+        events.append(f"prepare {span[0]}")
+        task = asyncio.current_task()
+        assert task is not None
+        running.add(task)
+        try:
+            await asyncio.sleep(0)
+            return list(itertools.takewhile(lambda f: f in has_instance, span))
+        finally:
+            running.discard(task)
+
+    async def verify(clip: list[int], cands: list[int]) -> list[bool]:
+        events.append(f"verify {cands[0]}")
+        await asyncio.sleep(0.001)
+        events.append(f"answered {cands[0]}")
+        return [(c, len(clip) + k) in yes for k, c in enumerate(cands)]
+
+    ahead = list(range(1, 40))
+    plain = await expand_direction(0, ahead, [0], budget=16, window=window, prepare=prepare, verify=verify)
+    events.clear()
+    early = await expand_direction(0, ahead, [0], budget=16, window=window, prepare=prepare, verify=verify,
+                                   prepare_ahead=True)
+    assert (early.accepted, early.stop, early.verified) == (plain.accepted, plain.stop, plain.verified)
+    assert not running  # nothing prepared ahead outlives the walk
+    answered = [int(e.split()[1]) for e in events if e.startswith("answered")]
+    for first in answered[:-1]:  # every window after which the walk went on had its successor under way
+        nxt = next(int(e.split()[1]) for e in events if e.startswith("prepare") and int(e.split()[1]) > first)
+        assert events.index(f"prepare {nxt}") < events.index(f"answered {first}")
 
 
 async def test_a_direction_that_stops_at_once_wastes_at_most_the_first_window() -> None:

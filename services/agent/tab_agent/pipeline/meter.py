@@ -8,12 +8,14 @@ calls within one round, whatever tool or planner is running. The meaning of ever
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
+import contextvars
 import time
-from collections.abc import Iterator
+from collections.abc import Coroutine, Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel
 
@@ -23,6 +25,7 @@ from tab_schemas import endpoints
 from tab_schemas.agent import JobAccounting
 
 T = TypeVar("T", bound=BaseModel)
+R = TypeVar("R")
 Service = Literal["vision", "geometry", "vlm"]
 
 #: Calls that run a model (count towards critical-path rounds); marks rendering and geometry do not.
@@ -123,6 +126,17 @@ class Meter:
             _round.reset(token)
             self.accounting.critical_path_rounds += 1 if current.model_requests else 0
             self.accounting.critical_path_s = round(self.accounting.critical_path_s + current.longest_s, 4)
+
+    def background(self, work: Coroutine[Any, Any, R]) -> asyncio.Task[R]:
+        """`work` as a task outside the caller's round, started now and read later by the tool that needs it: its
+        model calls count as rounds of their own on the critical path (no credit for the overlap, which keeps the
+        figure conservative). A failure is raised where the task is awaited, or dropped with the job (no 'never
+        retrieved' warning)."""
+        context = contextvars.copy_context()
+        context.run(_round.set, None)
+        task = asyncio.get_running_loop().create_task(work, context=context)
+        task.add_done_callback(lambda t: t.cancelled() or t.exception())
+        return task
 
     @contextlib.contextmanager
     def stage(self, name: str) -> Iterator[None]:

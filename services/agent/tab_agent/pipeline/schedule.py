@@ -25,6 +25,12 @@ ScheduleName = Literal["ours", "authors"]
 STE_WINDOW = 8
 #: Ranked views our `argmax_image_and_seg_id` tries before the job fails with `no_reference_view`.
 MAX_VIEW_TRIES = 5
+#: The early fine filter's first coarse request holds every third probed frame (`Schedule.early_fine_filter`):
+#: 50 of a 300-frame scan's 150, 2.5 times the fine filter's default cap of 20, so the cap is usually filled from
+#: it. Why a third and not a half: the cap's judgments take ~4.5 s of VLM prefill (20 frames of ~1,340 new
+#: tokens at ~6,000 tokens/s, tab_sim.latency); after a half (~2.9 s of segmentation) they end ~2.5 s after the
+#: coarse filter, after a third (~1.9 s) about 1 s after it.
+EARLY_FINE_STRIDE = 3
 #: Frames our coarse filter segments at most (`Schedule.coarse_probe_frames`): every other frame of a 300-frame
 #: scan; smaller scenes are segmented whole.
 COARSE_PROBE_FRAMES = 150
@@ -66,6 +72,10 @@ class Schedule:
     #: the window's frames before it as well (`tools.temporal_expansion`), which makes every prompt's clip
     #: different.
     ste_shared_window_clip: bool
+    #: The next STE window is prepared (segmented, marks chosen, target images rendered) while the current one is
+    #: verified, and used when the whole window is accepted; the authors' walk prepares a frame after the
+    #: previous one's verification (reference-code.md#tools, tool 8).
+    ste_prepare_ahead: bool
     #: Ranked views tried for the reference view (None: the whole ranked list, as the authors do;
     #: reference-code.md#tools, tool 6).
     view_tries: int | None
@@ -87,10 +97,10 @@ class Schedule:
     #: queries on the scene (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system
     #: prompt before the image.
     shared_prompt_prefix: bool
-    #: The coarse filter segments every other probed frame first and the rest after; the fine filter's VLM
-    #: judgments of the first half's picks run meanwhile (the VLM and the segmenter are different servers), topped
-    #: up from the second half when the first has fewer frames than the cap. The authors' skill finishes the
-    #: coarse filter before the fine filter starts (reference-code.md#tools, tools 3-4).
+    #: The coarse filter segments every `EARLY_FINE_STRIDE`-th probed frame first and the rest after; the fine
+    #: filter's VLM judgments of the first part's picks run meanwhile (the VLM and the segmenter are different
+    #: servers), topped up from the rest when the first part has fewer frames than the cap. The authors' skill
+    #: finishes the coarse filter before the fine filter starts (reference-code.md#tools, tools 3-4).
     early_fine_filter: bool
     #: Frames the coarse filter segments at most, evenly spaced over the job's frames (None: every frame, as the
     #: reference code's `masks_filter` does, reference-code.md#tools, tool 3). Consecutive frames of a dense scan
@@ -125,19 +135,19 @@ class Schedule:
 OURS = Schedule(
     name="ours", frames_per_request=None, cache=True, coarse_presence_only=False, ste_window=STE_WINDOW,
     geometric_association=True, single_candidate_shortcut=True, defer_doubtful_lone_candidate=True,
-    ste_directions_concurrent=True, ste_shared_window_clip=True, view_tries=MAX_VIEW_TRIES, fine_filter_capped=True,
-    off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True, shared_prompt_prefix=True,
-    early_fine_filter=True, coarse_probe_frames=COARSE_PROBE_FRAMES,
+    ste_directions_concurrent=True, ste_shared_window_clip=True, ste_prepare_ahead=True, view_tries=MAX_VIEW_TRIES,
+    fine_filter_capped=True, off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True,
+    shared_prompt_prefix=True, early_fine_filter=True, coarse_probe_frames=COARSE_PROBE_FRAMES,
 )
 AUTHORS = Schedule(
     name="authors", frames_per_request=1, cache=False, coarse_presence_only=True, ste_window=1,
     geometric_association=False, single_candidate_shortcut=False, defer_doubtful_lone_candidate=False,
-    ste_directions_concurrent=False, ste_shared_window_clip=False, view_tries=None, fine_filter_capped=False,
-    off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False, shared_prompt_prefix=False,
-    early_fine_filter=False, coarse_probe_frames=None,
+    ste_directions_concurrent=False, ste_shared_window_clip=False, ste_prepare_ahead=False, view_tries=None,
+    fine_filter_capped=False, off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False,
+    shared_prompt_prefix=False, early_fine_filter=False, coarse_probe_frames=None,
 )
 SCHEDULES: dict[str, Schedule] = {s.name: s for s in (OURS, AUTHORS)}
 
 
-__all__ = ["AUTHORS", "COARSE_PROBE_FRAMES", "MAX_VIEW_TRIES", "OURS", "SCHEDULES", "STE_WINDOW", "Schedule",
-           "ScheduleName"]
+__all__ = ["AUTHORS", "COARSE_PROBE_FRAMES", "EARLY_FINE_STRIDE", "MAX_VIEW_TRIES", "OURS", "SCHEDULES", "STE_WINDOW",
+           "Schedule", "ScheduleName"]

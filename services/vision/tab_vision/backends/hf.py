@@ -9,16 +9,19 @@ one facebook/sam3 repository (a `sam3_video` checkpoint whose processor config n
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
 import torch
+from transformers.modeling_outputs import BaseModelOutput
 
 from tab_common.checkpoints import CheckpointSpec, folder_fingerprint
 from tab_scenes.boxes import iou_xyxy_matrix
 from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery, box_of_mask
 from tab_vision.backends.loader import Placement, load_pretrained
+from tab_vision.cache import cache_key
 from tab_vision.embeddings import SceneEmbeddings
 from tab_vision.postprocess import greedy_nms, mask_iou_matrix
 
@@ -45,24 +48,6 @@ def _slice_features(features: Any, i: int) -> Any:
     if isinstance(features, list | tuple):
         return type(features)(_slice_features(f, i) for f in features)
     return features
-
-
-def _slice_output(output: Any, i: int) -> Any:
-    """Item `i` of a ModelOutput of batched features, every tensor field sliced."""
-    return type(output)(**{k: _slice_features(v, i) for k, v in output.items()})
-
-
-def _cat_features(items: Sequence[Any]) -> Any:
-    if isinstance(items[0], torch.Tensor):
-        return torch.cat(list(items))
-    if isinstance(items[0], list | tuple):
-        return type(items[0])(_cat_features(parts) for parts in zip(*items, strict=True))
-    return items[0]
-
-
-def _cat_outputs(outputs: Sequence[Any]) -> Any:
-    """Batches of one ModelOutput type joined along the batch axis, field by field."""
-    return type(outputs[0])(**{k: _cat_features([o[k] for o in outputs]) for k in outputs[0]})
 
 
 def _nbytes(features: Any) -> int:
@@ -96,7 +81,8 @@ class _HFBackend:
             self.checkpoint, self.name, source, placement, local_files_only=local_files_only
         )
         settings = "".join(f"|{k}={getattr(self, k)}" for k in self.output_settings)
-        self.identity = f"{self.name}:{self.checkpoint.model_class}@{folder_fingerprint(folder)}{settings}"
+        self.weights = folder_fingerprint(folder)
+        self.identity = f"{self.name}:{self.checkpoint.model_class}@{self.weights}{settings}"
         self._lock = threading.Lock()
 
     def _to_device(self, inputs: Any) -> dict[str, Any]:
@@ -117,7 +103,55 @@ class _HFBackend:
         return [f.image for f in frames]
 
 
-class Sam3TextBackend(_HFBackend):
+class _PrecomputedTrunk(torch.nn.Module):
+    """Stands in for a SAM3 vision encoder's ViT during one forward pass: returns trunk outputs computed earlier."""
+
+    def __init__(self, hidden: torch.Tensor) -> None:
+        super().__init__()
+        self.hidden = hidden
+
+    def forward(self, pixel_values: torch.Tensor, **_: Any) -> BaseModelOutput:
+        return BaseModelOutput(last_hidden_state=self.hidden)
+
+
+@contextmanager
+def _precomputed_trunk(encoder: torch.nn.Module, hidden: torch.Tensor) -> Iterator[None]:
+    """`encoder.backbone` answers with `hidden` for the duration (hold the model's lock): the neck, heads and
+    post-processing stay transformers' own code."""
+    backbone = encoder.backbone
+    encoder.backbone = _PrecomputedTrunk(hidden)
+    try:
+        yield
+    finally:
+        encoder.backbone = backbone
+
+
+class _Sam3Trunk(_HFBackend):
+    """SAM3's ViT trunk output per frame, kept in `SceneEmbeddings` and shared by the text model and the
+    tracker: both read the checkpoint's one `detector_model.vision_encoder.backbone` (SAM3's detector and
+    tracker share a single backbone), so the owner key is the folder's fingerprint and the image processor's
+    settings, not the backend's name."""
+
+    def _trunk_owner(self) -> str:
+        processor = self.processor.image_processor.to_dict()
+        return f"sam3-vit@{self.weights}|{cache_key(processor=processor)}"
+
+    def _trunks(self, frames: Sequence[FrameInput], pixel_values: torch.Tensor,
+                embeddings: SceneEmbeddings) -> torch.Tensor:
+        """(n, tokens, width) trunk outputs of `frames`: kept ones reused, the rest in one ViT pass."""
+        owner = self._trunk_owner()
+        found = [embeddings.get(owner, f) for f in frames]
+        missing = [i for i, v in enumerate(found) if v is None]
+        if missing:
+            with self._lock, torch.inference_mode():
+                hidden = self.model.vision_encoder.backbone(pixel_values[missing]).last_hidden_state
+            for j, i in enumerate(missing):
+                found[i] = _slice_features(hidden, j)
+                embeddings.put(owner, frames[i], found[i], _nbytes(found[i]))
+        return torch.cat(found)
+
+
+class Sam3TextBackend(_Sam3Trunk):
     """SAM3 text prompts: every instance, score = sigmoid(class) x sigmoid(presence) as in the reference."""
 
     name = "sam3"
@@ -138,23 +172,12 @@ class Sam3TextBackend(_HFBackend):
             sizes = [tuple(int(v) for v in s) for s in inputs["original_sizes"].tolist()]
             outputs = self._forward(**self._to_device(inputs))
             return self.postprocess(outputs, sizes, threshold, label=prompt)
-        vision = _cat_outputs(self._vision_features(frames, embeddings))
-        text = self.processor(text=[prompt] * len(frames), return_tensors="pt")
-        outputs = self._forward(vision_embeds=vision, **self._to_device(text))
+        inputs = self._to_device(self.processor(images=self._images(frames), text=[prompt] * len(frames),
+                                                return_tensors="pt"))
+        trunk = self._trunks(frames, inputs["pixel_values"], embeddings)
+        with self._lock, torch.inference_mode(), _precomputed_trunk(self.model.vision_encoder, trunk):
+            outputs = self.model(**inputs)
         return self.postprocess(outputs, [f.size_hw for f in frames], threshold, label=prompt)
-
-    def _vision_features(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings) -> list[Any]:
-        """Each frame's `get_vision_features` output: reused where `embeddings` holds it, the rest in one pass."""
-        found = [embeddings.get(self.identity, f) for f in frames]
-        missing = [i for i, v in enumerate(found) if v is None]
-        if missing:
-            pixels = self.processor(images=[frames[i].image for i in missing], return_tensors="pt")["pixel_values"]
-            with self._lock, torch.inference_mode():
-                batch = self.model.get_vision_features(pixel_values=self._to_device({"p": pixels})["p"])
-            for j, i in enumerate(missing):
-                found[i] = _slice_output(batch, j)
-                embeddings.put(self.identity, frames[i], found[i], _nbytes(found[i]))
-        return found
 
     def postprocess(
         self, outputs: Any, sizes: Sequence[tuple[int, int]], threshold: float, label: str | None = None
@@ -272,8 +295,19 @@ class _PointBackend(_HFBackend):
         self._forward(**self._to_device(inputs), multimask_output=False)
 
 
-class Sam3TrackerBackend(_PointBackend):
+class Sam3TrackerBackend(_PointBackend, _Sam3Trunk):
     """SAM3's tracker head (the SAM2-style promptable decoder) on single images."""
+
+    def _frame_embeddings(self, frames: Sequence[FrameInput], pixel_values: torch.Tensor,
+                          embeddings: SceneEmbeddings | None) -> list[Any]:
+        """The tracker's image embeddings from the shared ViT trunk (kept or computed), through its own neck."""
+        if embeddings is None:
+            return super()._frame_embeddings(frames, pixel_values, None)
+        pixels = pixel_values.to(self.placement.device, dtype=self.placement.dtype)
+        trunk = self._trunks(frames, pixels, embeddings)
+        with self._lock, torch.inference_mode(), _precomputed_trunk(self.model.vision_encoder, trunk):
+            batch = self.model.get_image_embeddings(pixels)
+        return [_slice_features(batch, j) for j in range(len(frames))]
 
     name = "sam3_tracker"
     checkpoint = CheckpointSpec(

@@ -13,8 +13,9 @@ profile. Everything is deterministic per (seed, scene, frame, prompt, object). `
 so the result cache never serves one configuration's answers to another. A latency model lets benchmarks
 stand in for a GPU: `batch_cost_s + frame_cost_s * frames` per call, one call at a time per backend (a GPU runs
 one batch at a time, so concurrent requests queue; tab_sim.latency), the simulator's own work hidden inside it.
-A frame whose image embedding the request may reuse (tab_vision.embeddings: the same cache, capacity and keys as
-the model backends, holding a marker of the model's embedding size) costs `head_frame_cost_s` instead.
+A frame whose ViT trunk output the request may reuse (tab_vision.embeddings: the same cache, capacity and keys as
+the model backends, holding a marker of the trunk output's size; text and point prompts share it, as SAM3's
+detector and tracker do) costs `head_frame_cost_s` instead.
 """
 
 from __future__ import annotations
@@ -42,9 +43,11 @@ from tab_vision.embeddings import SceneEmbeddings
 
 # Fields of OracleConfig that only delay answers; every other field changes them and so enters the identity.
 _LATENCY_FIELDS = frozenset({"batch_cost_s", "frame_cost_s", "head_frame_cost_s"})
-#: Bytes of one frame's SAM3 image embedding, which the simulator's cache entries stand for: the FPN levels the
-#: heads read (288^2 + 144^2 + 72^2 + 36^2 positions x 256 channels) in bf16 (tab_sim.latency).
-SAM3_EMBEDDING_BYTES = (288**2 + 144**2 + 72**2 + 36**2) * 256 * 2
+#: Bytes of one frame's kept SAM3 embedding, which the simulator's cache entries stand for: the ViT trunk's
+#: output (72 x 72 patches x 1024 channels in bf16) that the detector and the tracker share (tab_vision.embeddings).
+SAM3_EMBEDDING_BYTES = 72 * 72 * 1024 * 2
+#: The one encoder whose output the detector (text prompts) and the tracker (points) share, as in SAM3.
+SAM3_TRUNK = "sam3-vit"
 _MASK_CACHE_SIZE = 256
 _VIEW_CACHE_SIZE = 8192
 
@@ -337,7 +340,7 @@ class OracleBackend:
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, with_masks: bool,
         embeddings: SceneEmbeddings | None = None,
     ) -> list[list[Detection]]:
-        with self._modeled_gpu(self.batch_cost(frames, embeddings, "detector")):
+        with self._modeled_gpu(self.batch_cost(frames, embeddings, SAM3_TRUNK)):
             return [self._instances(f, prompt, threshold, with_masks) for f in frames]
 
     def detect(
@@ -350,7 +353,7 @@ class OracleBackend:
                        embeddings: SceneEmbeddings | None = None) -> list[Detection | None]:
         """The instance under the first positive point inside the image, else the one filling most of the box;
         the same error model as text prompts (misses by size and occlusion, boundary error, spill)."""
-        with self._modeled_gpu(self.batch_cost(frames, embeddings, "tracker")):
+        with self._modeled_gpu(self.batch_cost(frames, embeddings, SAM3_TRUNK)):
             return [self._under(f, q) for f, q in zip(frames, queries, strict=True)]
 
     def _under(self, frame: FrameInput, query: PointQuery) -> Detection | None:
@@ -376,5 +379,5 @@ class OracleBackend:
         return self._detection(frame, object_id, self._score(view, rng), None, with_masks=True, rng=rng)
 
 
-__all__ = ["CONFUSABLE", "REALISTIC", "SAM3_EMBEDDING_BYTES", "OracleBackend", "OracleConfig", "OracleProfile",
-           "RealisticErrors", "match_class", "oracle_identity"]
+__all__ = ["CONFUSABLE", "REALISTIC", "SAM3_EMBEDDING_BYTES", "SAM3_TRUNK", "OracleBackend", "OracleConfig",
+           "OracleProfile", "RealisticErrors", "match_class", "oracle_identity"]

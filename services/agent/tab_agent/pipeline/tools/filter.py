@@ -7,9 +7,7 @@ the target class's instances in a frame (reference view, temporal and geometric 
 
 from __future__ import annotations
 
-import asyncio
-from collections.abc import Coroutine, Sequence
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 from pydantic import Field
@@ -18,6 +16,7 @@ from tab_agent.pipeline.context import PipelineFailure
 from tab_agent.pipeline.endpoints import VISION_DETECT, VISION_SEGMENT, VLM_SCENE_FILTER, VLM_SCORE
 from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.schedule import EARLY_FINE_STRIDE
 from tab_agent.pipeline.state import EarlyFineFilter
 from tab_agent.pipeline.tools.parse import parsed_query
 from tab_schemas.common import StrictModel
@@ -102,26 +101,22 @@ async def object_filter(run: Run, args: ObjectFilterArgs) -> ObjectFilterOut:
 
 
 async def _coarse_segments(run: Run, probe: list[int], threshold: float) -> dict[int, FrameInstances]:
-    """The coarse filter's segmentation; with `Schedule.early_fine_filter`, in two halves (every other probed
-    frame, then the rest), the fine filter's VLM judgments of the first half's picks running on the VLM server
-    while the segmenter works on the second half. The fine filter then reads those judgments (`vlm_filter`)."""
+    """The coarse filter's segmentation; with `Schedule.early_fine_filter`, in two requests (every
+    `EARLY_FINE_STRIDE`-th probed frame, then the rest), the fine filter's VLM judgments of the first part's picks
+    running on the VLM server while the segmenter works on the rest. The fine filter then reads those judgments
+    (`vlm_filter`)."""
     schedule, state = run.state.schedule, run.state
     presence = schedule.coarse_presence_only
     if not schedule.early_fine_filter or len(probe) < 2:
         return await segments(run, probe, threshold, presence_only=presence)
-    first = await segments(run, probe[::2], threshold, presence_only=presence)
-    kept = [f for f in probe[::2] if first[f].instances]
+    part = probe[::EARLY_FINE_STRIDE]
+    first = await segments(run, part, threshold, presence_only=presence)
+    kept = [f for f in part if first[f].instances]
     if kept:
         picked = spread_pick(kept, {f: _view_score(first[f]) for f in kept}, schedule.fine_filter_cap(state.options))
-        state.early_fine = EarlyFineFilter(threshold, picked, _background(_scene_filter(run, picked)))
-    return {**first, **await segments(run, probe[1::2], threshold, presence_only=presence)}
-
-
-def _background(judging: Coroutine[Any, Any, list[int]]) -> asyncio.Task[list[int]]:
-    """A task whose failure is read by `vlm_filter`, or dropped with the job (no 'never retrieved' warning)."""
-    task = asyncio.create_task(judging)
-    task.add_done_callback(lambda t: t.cancelled() or t.exception())
-    return task
+        state.early_fine = EarlyFineFilter(threshold, picked, run.meter.background(_scene_filter(run, picked)))
+    rest = [f for i, f in enumerate(probe) if i % EARLY_FINE_STRIDE]
+    return {**first, **await segments(run, rest, threshold, presence_only=presence)}
 
 
 def _between_kept(frames: list[int], probed: set[int], kept: set[int]) -> list[int]:
@@ -172,7 +167,7 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
         kept = await _scene_filter(run, picked)
     else:
         # the judgments started during the coarse filter; fewer picks than the cap (a class seen in few frames)
-        # are topped up from the second half's frames
+        # are topped up from the rest of the coarse frames
         chosen = set(early.frames)
         room = None if cap is None else cap - len(early.frames)
         top_up = [] if room == 0 else spread_pick([f for f in source if f not in chosen], state.coarse_scores, room)

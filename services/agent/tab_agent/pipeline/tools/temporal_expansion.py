@@ -14,6 +14,10 @@ compute it (vLLM caches a block once its prefill is done), while the later ones 
 their own image, and they are not sent at all when the first answer is NO. The clip still holds the reference view
 and the latest accepted frames.
 
+While a window is verified, our schedule already prepares the next one from the window's last candidate
+(`Schedule.ste_prepare_ahead`: segmentation, mark choices, target images); the walk uses it only when the whole
+window is accepted, which is the only case in which it goes on from that candidate.
+
 The window starts at `START_WINDOW` frames and doubles after every fully accepted window, up to `w`: model
 capacity is shared by the calls in flight, so a wasted verification costs model time (with the shared clip, its own
 image's prefill and decode), and a direction that stops early (most do, at an occlusion or the end of the object's
@@ -74,6 +78,16 @@ class DirectionResult(Generic[T]):
     verified: int
 
 
+def _span(ahead: Sequence[int], pos: int, size: int, collected: frozenset[int]) -> list[int]:
+    """The next window's frames: up to `size` from `pos`, ending before the first collected frame."""
+    span: list[int] = []
+    for frame in ahead[pos : pos + size]:
+        if frame in collected:
+            break
+        span.append(frame)
+    return span
+
+
 async def expand_direction(
     start: T,
     ahead: Sequence[int],
@@ -84,39 +98,54 @@ async def expand_direction(
     prepare: Prepare[T],
     verify: Verify[T],
     collected: frozenset[int] = frozenset(),
+    prepare_ahead: bool = False,
 ) -> DirectionResult[T]:
-    """Walk `ahead` (frame indices, nearest first) from `start`; see the module docstring for the rule."""
+    """Walk `ahead` (frame indices, nearest first) from `start`; see the module docstring for the rule.
+
+    With `prepare_ahead`, the next window is prepared from the current window's last candidate while the current
+    window is verified; it is used only when every candidate is accepted (the only case in which the walk goes
+    on from that candidate), so the result is the same, and otherwise cancelled.
+    """
     accepted: list[T] = []
     verified = 0
     pos = 0
     size = min(window, START_WINDOW)
-    while len(accepted) < budget:
-        if pos >= len(ahead):
-            return DirectionResult(accepted, "end_of_video", verified)
-        if ahead[pos] in collected:
-            return DirectionResult(accepted, "already_collected", verified)
-        span: list[int] = []
-        for frame in ahead[pos : pos + min(size, budget - len(accepted))]:
-            if frame in collected:
-                break
-            span.append(frame)
-        previous = accepted[-1] if accepted else start
-        candidates = await prepare(previous, span)
-        if not candidates:
-            return DirectionResult(accepted, "no_instance", verified)
-        answers = await verify([*clip, *accepted], candidates)
-        verified += len(answers)
-        for candidate, ok in zip(candidates, answers, strict=False):
-            if not ok:
-                return DirectionResult(accepted, "vlm_no", verified)
-            accepted.append(candidate)
-        if len(answers) < len(candidates):
-            raise ValueError("a verifier may stop early only at a NO")
-        if len(candidates) < len(span):
-            return DirectionResult(accepted, "no_instance", verified)
-        pos += len(span)
-        size = min(window, 2 * size)
-    return DirectionResult(accepted, "budget", verified)
+    ahead_task: asyncio.Task[list[T]] | None = None
+    try:
+        while len(accepted) < budget:
+            if pos >= len(ahead):
+                return DirectionResult(accepted, "end_of_video", verified)
+            if ahead[pos] in collected:
+                return DirectionResult(accepted, "already_collected", verified)
+            span = _span(ahead, pos, min(size, budget - len(accepted)), collected)
+            if ahead_task is not None:
+                candidates, ahead_task = await ahead_task, None
+            else:
+                candidates = await prepare(accepted[-1] if accepted else start, span)
+            if not candidates:
+                return DirectionResult(accepted, "no_instance", verified)
+            next_pos, next_size = pos + len(span), min(window, 2 * size)
+            left = budget - len(accepted) - len(candidates)
+            if prepare_ahead and len(candidates) == len(span) and left > 0 and next_pos < len(ahead):
+                following = _span(ahead, next_pos, min(next_size, left), collected)
+                if following:
+                    ahead_task = asyncio.ensure_future(prepare(candidates[-1], following))
+            answers = await verify([*clip, *accepted], candidates)
+            verified += len(answers)
+            for candidate, ok in zip(candidates, answers, strict=False):
+                if not ok:
+                    return DirectionResult(accepted, "vlm_no", verified)
+                accepted.append(candidate)
+            if len(answers) < len(candidates):
+                raise ValueError("a verifier may stop early only at a NO")
+            if len(candidates) < len(span):
+                return DirectionResult(accepted, "no_instance", verified)
+            pos, size = next_pos, next_size
+        return DirectionResult(accepted, "budget", verified)
+    finally:
+        if ahead_task is not None:
+            ahead_task.cancel()
+            await asyncio.gather(ahead_task, return_exceptions=True)
 
 
 def associate(previous: Track, frame: int, instances: FrameInstances) -> Track | None:
@@ -247,7 +276,7 @@ async def _expand_from(run: Run, seed: Track, per_direction: int, collected: fro
 
     def walk(ahead: Sequence[int], clip: list[Track], done: frozenset[int]) -> Awaitable[DirectionResult[Track]]:
         return expand_direction(seed, ahead, clip, budget=per_direction, window=window, prepare=prepare,
-                                verify=verify, collected=done)
+                                verify=verify, collected=done, prepare_ahead=run.state.schedule.ste_prepare_ahead)
 
     forward, backward = order[pos + 1:], order[:pos][::-1]
     if run.state.schedule.ste_directions_concurrent:
