@@ -308,15 +308,15 @@ async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, 
 
 
 async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged]) -> None:
-    """Ours segments every third probed frame first and judges that part's picks on the VLM while the segmenter
+    """Ours segments every other probed frame first and judges that part's picks on the VLM while the segmenter
     works on the rest; the authors judge only after the whole coarse filter, picks from all of it."""
     ours, authors = runs["ours"], runs["authors"]
     parts = [_frames(b) for b in ours.bodies(VISION_SEGMENT)[:2]]
     probe = sorted(parts[0] + parts[1])
-    assert EARLY_FINE_STRIDE == 3 and parts == [probe[::3], [f for i, f in enumerate(probe) if i % 3]]
+    assert EARLY_FINE_STRIDE == 2 and parts == [probe[::2], probe[1::2]]
     judged = {f for b in ours.bodies(VLM_SCENE_FILTER) for f in _frames(b)}
     assert judged and judged <= set(parts[0])  # the first part holds more target frames than the cap (4) here
-    assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::3])
+    assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::2])
     root, q = scene
     segmenting: list[int] = []
     async with service_stack(root, **PERFECT) as clients:

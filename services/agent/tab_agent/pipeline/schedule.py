@@ -25,12 +25,11 @@ ScheduleName = Literal["ours", "authors"]
 STE_WINDOW = 8
 #: Ranked views our `argmax_image_and_seg_id` tries before the job fails with `no_reference_view`.
 MAX_VIEW_TRIES = 5
-#: The early fine filter's first coarse request holds every third probed frame (`Schedule.early_fine_filter`):
-#: 50 of a 300-frame scan's 150, 2.5 times the fine filter's default cap of 20, so the cap is usually filled from
-#: it. Why a third and not a half: the cap's judgments take ~4.5 s of VLM prefill (20 frames of ~1,340 new
-#: tokens at ~6,000 tokens/s, tab_sim.latency); after a half (~2.9 s of segmentation) they end ~2.5 s after the
-#: coarse filter, after a third (~1.9 s) about 1 s after it.
-EARLY_FINE_STRIDE = 3
+#: The early fine filter's first coarse request holds every other probed frame (`Schedule.early_fine_filter`).
+#: A third was tried (its judgments would end ~1 s after the segmenter instead of ~2.5 s): on the tuning and the
+#: report seeds it cost nothing, but on the 300-frame bench scenes two of 20 queries lost their reference view
+#: (IoU 0.53 and 0.97 with a half, 0.06 with a third), so the fine filter keeps picking from half the coarse frames.
+EARLY_FINE_STRIDE = 2
 #: Frames our coarse filter segments at most (`Schedule.coarse_probe_frames`): every other frame of a 300-frame
 #: scan; smaller scenes are segmented whole.
 COARSE_PROBE_FRAMES = 150
