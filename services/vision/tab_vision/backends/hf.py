@@ -11,6 +11,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -132,14 +133,16 @@ class _Sam3Trunk(_HFBackend):
     tracker share a single backbone), so the owner key is the folder's fingerprint and the image processor's
     settings, not the backend's name."""
 
+    @cached_property
     def _trunk_owner(self) -> str:
+        """Fixed for the backend's life: computed once, not on every request."""
         processor = self.processor.image_processor.to_dict()
         return f"sam3-vit@{self.weights}|{cache_key(processor=processor)}"
 
     def _trunks(self, frames: Sequence[FrameInput], pixel_values: torch.Tensor,
                 embeddings: SceneEmbeddings) -> torch.Tensor:
         """(n, tokens, width) trunk outputs of `frames`: kept ones reused, the rest in one ViT pass."""
-        owner = self._trunk_owner()
+        owner = self._trunk_owner
         found = [embeddings.get(owner, f) for f in frames]
         missing = [i for i, v in enumerate(found) if v is None]
         if missing:
@@ -307,7 +310,7 @@ class Sam3TrackerBackend(_PointBackend, _Sam3Trunk):
         trunk = self._trunks(frames, pixels, embeddings)
         with self._lock, torch.inference_mode(), _precomputed_trunk(self.model.vision_encoder, trunk):
             batch = self.model.get_image_embeddings(pixels)
-        return [_slice_features(batch, j) for j in range(len(frames))]
+        return [[e[j : j + 1] for e in batch] for j in range(len(frames))]  # not kept: views, no copies
 
     name = "sam3_tracker"
     checkpoint = CheckpointSpec(
