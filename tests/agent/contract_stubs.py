@@ -31,6 +31,7 @@ from tab_schemas.endpoints import (
     VISION_BACKENDS,
     VISION_BOX_VIEWS,
     VISION_DETECT,
+    VISION_ENCODE,
     VISION_MARKS,
     VISION_SEGMENT,
     VISION_SEGMENT_POINTS,
@@ -85,6 +86,12 @@ def segment_points(body: vision.SegmentPointsRequest) -> vision.SegmentPointsRes
 def detect(body: vision.DetectRequest) -> vision.DetectResponse:
     results = [_instances(f, False) for f in body.frames]
     return vision.DetectResponse(backend="stub", model="stub", results=results, accounting=_model(len(body.frames)))
+
+
+def encode(body: vision.EncodeRequest) -> vision.EncodeResponse:
+    n = len(set(body.frames))
+    return vision.EncodeResponse(backend="stub", model="stub", encoded=n, held=0, reusable=True,
+                                 accounting=_model(1))
 
 
 def box_views(body: vision.BoxViewsRequest) -> vision.BoxViewsResponse:
@@ -162,6 +169,7 @@ ANSWERS: dict[AnyEndpoint, AnswerFn] = {
     VISION_SEGMENT: segment,
     VISION_SEGMENT_POINTS: segment_points,
     VISION_DETECT: detect,
+    VISION_ENCODE: encode,
     VISION_MARKS: marks,
     VISION_BOX_VIEWS: box_views,
     VISION_BACKENDS: backends,

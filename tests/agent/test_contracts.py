@@ -182,7 +182,7 @@ async def test_empty_instances_in_every_frame_fail_cleanly_no_target_frames(scen
     assert err.value.code == "no_target_frames"
     # the threshold ladder was walked before giving up, and no later stage ran
     assert len([k for k in stubs.kinds() if k == "vision.segment"]) > 1
-    assert set(stubs.kinds()) == {"vlm.parse-query", "vision.segment"}
+    assert set(stubs.kinds()) - {"vision.encode"} == {"vlm.parse-query", "vision.segment"}  # encode: a prefetch
 
 
 async def test_empty_box_fails_cleanly_empty_reconstruction(scene_root: Path) -> None:
@@ -329,7 +329,8 @@ async def test_agent_runs_the_real_pipeline_against_the_stub_services(
     assert not stubs.violations, stubs.violations
     if outage:
         assert job.status.value == "failed" and job.error is not None and job.error.code == "tool_unavailable"
-        assert job.attempts == 2 and stubs.kinds() == ["vlm.parse-query"] * 4
+        # two attempts of two tries each; each attempt's encode-ahead (a prefetch) may also have gone out
+        assert job.attempts == 2 and [k for k in stubs.kinds() if k != "vision.encode"] == ["vlm.parse-query"] * 4
     else:
         assert job.status.value == "succeeded", job.error
         assert job.result is not None and job.result.aabb == STUB_BOX

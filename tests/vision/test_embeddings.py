@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from tab_scenes.store import load_scene
-from tab_schemas.vision import PointPrompt, SegmentPointsRequest, SegmentRequest
+from tab_schemas.vision import EncodeRequest, PointPrompt, SegmentPointsRequest, SegmentRequest
 from tab_sim.latency import VISION_FRAME_S, VISION_HEAD_FRAME_S, sam3_head_share
 from tab_sim.mini_scene import MINI_ID
 from tab_vision.backends.base import FrameInput, PointQuery
@@ -161,6 +161,44 @@ def test_the_service_reuses_embeddings_only_when_allowed_and_a_cleared_scene_cac
         for prompt in ("desk", "bed"):
             off.segment(SegmentRequest(scene_id=MINI_ID, backend="sam3", frames=[0], prompt=prompt, threshold=0.0))
     assert passes == [1, 1]
+
+
+def test_encoding_ahead_leaves_the_prompts_only_their_heads_with_unchanged_answers(
+    tiny_registry: BackendRegistry, root: Path
+) -> None:
+    service = VisionService(root, tiny_registry, embedding_cache_mb=1024)
+    sam3, tracker = _trunk(tiny_registry.segmenter("sam3")), _trunk(tiny_registry.pointer("sam3_tracker"))
+    want = VisionService(root, tiny_registry).segment(SegmentRequest(
+        scene_id=MINI_ID, backend="sam3", frames=[0, 1], prompt="chair", threshold=0.0))
+    with _encoder_passes(sam3) as text_passes, _encoder_passes(tracker) as point_passes:
+        out = service.encode(EncodeRequest(scene_id=MINI_ID, backend="sam3", frames=[0, 1, 1]))
+        again = service.encode(EncodeRequest(scene_id=MINI_ID, backend="sam3", frames=[1, 2]))
+        got = service.segment(SegmentRequest(scene_id=MINI_ID, backend="sam3", frames=[0, 1], prompt="chair",
+                                             threshold=0.0))
+        service.segment_points(SegmentPointsRequest(scene_id=MINI_ID, backend="sam3_tracker",
+                                                    prompts=[PointPrompt(frame=2, points=[[50, 150]])]))
+    assert (out.encoded, out.held, out.reusable, out.accounting.images) == (2, 0, True, 2)
+    assert (again.encoded, again.held) == (1, 1)
+    assert (text_passes, point_passes) == ([2, 1], [])  # the prompts ran their heads only
+    for a, b in zip(got.results, want.results, strict=True):
+        assert [(i.score, i.box_xyxy, i.area) for i in a.instances] == [(i.score, i.box_xyxy, i.area)
+                                                                         for i in b.instances]
+
+
+def test_encoding_ahead_is_a_no_op_where_nothing_is_kept(tiny_registry: BackendRegistry, root: Path) -> None:
+    off = VisionService(root, tiny_registry, embedding_cache_mb=0)
+    with _encoder_passes(_trunk(tiny_registry.segmenter("sam3"))) as passes:
+        out = off.encode(EncodeRequest(scene_id=MINI_ID, backend="sam3", frames=[0]))
+    assert (passes, out.encoded, out.reusable, out.accounting.model_calls) == ([], 0, False, 0)
+
+
+def test_the_oracle_charges_a_full_frame_to_encode_and_the_head_after(root: Path) -> None:
+    oracle = OracleBackend(OracleConfig(batch_cost_s=0.06, frame_cost_s=0.03, head_frame_cost_s=0.004))
+    embeddings = SceneEmbeddings(EmbeddingCache(1 << 30), MINI_ID, "g")
+    frames = _frames(root)
+    assert oracle.encode(frames, embeddings) == 2
+    assert oracle.encode(frames, embeddings) == 0  # held: no modeled GPU time at all
+    assert oracle.batch_cost(frames, embeddings, SAM3_TRUNK) == pytest.approx(0.06 + 2 * 0.004)
 
 
 def test_the_oracle_charges_the_head_only_for_a_reused_trunk(root: Path) -> None:

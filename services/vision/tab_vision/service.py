@@ -29,6 +29,8 @@ from tab_schemas.vision import (
     BoxViewsResponse,
     DetectRequest,
     DetectResponse,
+    EncodeRequest,
+    EncodeResponse,
     FrameInstances,
     Instance,
     MarksRequest,
@@ -39,7 +41,7 @@ from tab_schemas.vision import (
     SegmentRequest,
     SegmentResponse,
 )
-from tab_vision.backends.base import BackendKind, Detection, FrameInput, PointQuery
+from tab_vision.backends.base import BackendKind, Detection, FrameInput, ImageEncoder, PointQuery
 from tab_vision.backends.registry import BackendRegistry
 from tab_vision.cache import CACHE_DIR, CacheEntry, ResultCache, cache_key, frame_key
 from tab_vision.embeddings import EmbeddingCache, SceneEmbeddings
@@ -229,6 +231,26 @@ class VisionService:
 
         results, work = self._per_frame("detect", "detect", backend.name, frames, key, req.use_cache, False, run)
         return DetectResponse(backend=backend.name, model=backend.model_id, results=results,
+                              accounting=self._accounting(work, len(frames), start))
+
+    def encode(self, req: EncodeRequest) -> EncodeResponse:
+        """The image embeddings of `req.frames` computed and kept for the prompts that follow (the agent sends this
+        while the VLM parses the query and the segmenter would otherwise idle). A backend that keeps none, or a
+        replica without embedding memory, does nothing: a prefetch is never an error."""
+        start = time.perf_counter()
+        backend = self.registry.segmenter(req.backend)
+        frames = self.frames(self.scene(req.scene_id), list(dict.fromkeys(req.frames)))
+        embeddings = self._embeddings(req.scene_id, use_cache=True)
+        work = _Work()
+        if embeddings is not None and isinstance(backend, ImageEncoder):
+            for batch in _batches(frames, self.batch_size):
+                computed = self._call(backend.name, "encode", len(batch),
+                                      lambda batch=batch: backend.encode(batch, embeddings))
+                work.model_calls += 1 if computed else 0
+                work.computed += computed
+                work.hits += len(batch) - computed
+        return EncodeResponse(backend=backend.name, model=backend.model_id, encoded=work.computed, held=work.hits,
+                              reusable=embeddings is not None and isinstance(backend, ImageEncoder),
                               accounting=self._accounting(work, len(frames), start))
 
     def segment_points(self, req: SegmentPointsRequest) -> SegmentPointsResponse:

@@ -55,6 +55,7 @@ VISION_SEGMENT_POINTS = Endpoint(
     "vision", "POST", "/segment-points", vision.SegmentPointsRequest, vision.SegmentPointsResponse, True
 )
 VISION_DETECT = Endpoint("vision", "POST", "/detect", vision.DetectRequest, vision.DetectResponse, True)
+VISION_ENCODE = Endpoint("vision", "POST", "/encode", vision.EncodeRequest, vision.EncodeResponse, True)
 VISION_MARKS = Endpoint("vision", "POST", "/marks", vision.MarksRequest, vision.MarksResponse, False)
 VISION_BOX_VIEWS = Endpoint("vision", "POST", "/box-views", vision.BoxViewsRequest, vision.BoxViewsResponse, False)
 VISION_BACKENDS: Endpoint[BaseModel, vision.BackendList] = Endpoint(
@@ -79,8 +80,8 @@ VLM_SELECT_MARK = Endpoint("vlm", "POST", "/select-mark", vlm.SelectMarkRequest,
 VLM_CHAT = Endpoint("vlm", "POST", "/chat", vlm.ChatRequest, vlm.ChatResponse, True)
 
 #: Every declared endpoint, per service and in all.
-VISION_ENDPOINTS = (VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT, VISION_MARKS, VISION_BOX_VIEWS,
-                    VISION_BACKENDS)
+VISION_ENDPOINTS = (VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT, VISION_ENCODE, VISION_MARKS,
+                    VISION_BOX_VIEWS, VISION_BACKENDS)
 GEOMETRY_ENDPOINTS = (GEOMETRY_RECONSTRUCT, GEOMETRY_CENTROID_COMPLETE, GEOMETRY_BBOX, GEOMETRY_PROJECT)
 VLM_ENDPOINTS = (VLM_PARSE_QUERY, VLM_SCENE_FILTER, VLM_SCORE, VLM_VERIFY_TRACK, VLM_SELECT_MARK, VLM_CHAT)
 ENDPOINTS: tuple[Endpoint[BaseModel, BaseModel], ...] = (*VISION_ENDPOINTS, *GEOMETRY_ENDPOINTS, *VLM_ENDPOINTS)
@@ -102,6 +103,7 @@ __all__ = [
     "VISION_BACKENDS",
     "VISION_BOX_VIEWS",
     "VISION_DETECT",
+    "VISION_ENCODE",
     "VISION_ENDPOINTS",
     "VISION_MARKS",
     "VISION_SEGMENT",

@@ -67,6 +67,26 @@ class SegmentResponse(StrictModel):
     accounting: ModelAccounting
 
 
+class EncodeRequest(StrictModel):
+    """Compute and keep the image embeddings of frames before any prompt asks for them (SAM3's ViT trunk, the
+    part of a frame's cost that does not depend on the prompt), so that the text or point prompts that follow
+    on the same replica pay only for the heads (tab_vision.embeddings). Nothing is returned but the counts."""
+
+    scene_id: SceneId
+    frames: list[FrameIndex] = Field(min_length=1, max_length=2000)
+    backend: str | None = Field(default=None, description="Text segmenter whose embeddings; None = the default.")
+
+
+class EncodeResponse(StrictModel):
+    backend: str
+    model: str
+    encoded: int = Field(ge=0, description="Frames whose embeddings were computed by this request.")
+    held: int = Field(ge=0, description="Frames whose embeddings this replica already kept (no work).")
+    reusable: bool = Field(description="False when the backend or the replica keeps no image embeddings "
+                           "(then the request did nothing and costs nothing).")
+    accounting: ModelAccounting
+
+
 class PointPrompt(StrictModel):
     """Prompts for one mask in one frame: positive/negative points and/or a box, colour-image pixels."""
 
@@ -208,6 +228,8 @@ __all__ = [
     "CornerIndex",
     "DetectRequest",
     "DetectResponse",
+    "EncodeRequest",
+    "EncodeResponse",
     "FrameInstances",
     "Instance",
     "Mark",

@@ -18,8 +18,10 @@ from tab_agent.pipeline import PipelineFailure, run_grounding
 from tab_agent.pipeline.endpoints import (
     GEOMETRY_CENTROID,
     GEOMETRY_RECONSTRUCT,
+    VISION_ENCODE,
     VISION_SEGMENT,
     VISION_SEGMENT_POINTS,
+    VLM_PARSE,
     VLM_SCENE_FILTER,
     VLM_SCORE,
     VLM_SELECT_MARK,
@@ -27,6 +29,7 @@ from tab_agent.pipeline.endpoints import (
 )
 from tab_agent.pipeline.schedule import AUTHORS, EARLY_FINE_STRIDE, MAX_VIEW_TRIES, OURS, SCHEDULES, Schedule
 from tab_agent.pipeline.tools import reference_view, temporal_expansion
+from tab_agent.pipeline.tools.frames import ENCODE_AHEAD_FRAMES
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import ReferringQuery
 from tests.agent.pipeline.stack import Clients, FakeContext, make_scene, service_stack
@@ -334,12 +337,50 @@ async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[
     assert segmenting and segmenting[0] == 1  # the rest was being segmented when the judging started
 
 
+async def test_encode_ahead(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged],
+                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ours has the segmenter encode the coarse filter's first frames (a batch per request, in that request's
+    order) while the VLM parses the query, and the unprobed frames next to the coarse ones (nearest to the fine
+    filter's picks first) while the VLM judges; the authors' segmenter waits for the prompts."""
+    ours, authors = runs["ours"], runs["authors"]
+    vision = [(p, b) for p, b in ours.calls if p in (VISION_ENCODE, VISION_SEGMENT)]
+    coarse_at = next(i for i, (p, _) in enumerate(vision) if p == VISION_SEGMENT)
+    during_parse = [_frames(b) for p, b in vision[:coarse_at]]
+    flat = [f for b in during_parse for f in b]
+    assert during_parse and all(len(b) <= ENCODE_AHEAD_FRAMES for b in during_parse)
+    assert flat == _frames(vision[coarse_at][1])[: len(flat)]
+    assert not authors.bodies(VISION_ENCODE)
+    root, q = scene
+    parsing: list[int] = []
+    async with service_stack(root, **PERFECT) as clients:
+        see = clients.vision.call
+
+        async def spy(path: str, body: Any, response: Any, **kw: Any) -> Any:
+            if path == VISION_ENCODE:
+                parsing.append(clients.vlm.in_flight(VLM_PARSE))
+            return await see(path, body, response, **kw)
+
+        clients.vision.call = spy  # type: ignore[method-assign]
+        ctx = FakeContext(job_id="encode_overlap", data_root=root, clients=clients)
+        await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
+                                          options=GroundOptions(**OPTIONS)), ctx)
+    assert parsing and parsing[0] == 1  # the first batch went while the parse was in flight
+    monkeypatch.setitem(SCHEDULES, "ours", replace(OURS, coarse_probe_frames=10))
+    probed = await _run(root, q.description, "ours", "encode_unprobed")
+    coarse = {f for b in probed.bodies(VISION_SEGMENT)[:2] for f in _frames(b)}
+    picks = {f for b in probed.bodies(VLM_SCENE_FILTER) for f in _frames(b)}
+    unprobed = [f for b in probed.bodies(VISION_ENCODE) for f in _frames(b) if f not in coarse]
+    assert probed.result is not None and unprobed and picks
+    assert unprobed == sorted(unprobed, key=lambda f: (min(abs(f - p) for p in picks), f))  # scene frames 0..29
+
+
 def test_every_schedule_field_is_exercised() -> None:
     # a new field of Schedule needs its own comparison above; this list is the check that it got one
     covered = {"name", "frames_per_request", "cache", "coarse_presence_only", "ste_window", "geometric_association",
                "single_candidate_shortcut", "defer_doubtful_lone_candidate", "ste_directions_concurrent",
                "ste_shared_window_clip", "ste_prepare_ahead", "view_tries", "fine_filter_capped", "off_target_check",
                "reidentify_collected",
-               "mge_capped_point_prompts", "shared_prompt_prefix", "early_fine_filter", "coarse_probe_frames"}
+               "mge_capped_point_prompts", "shared_prompt_prefix", "early_fine_filter", "coarse_probe_frames",
+               "encode_ahead"}
     assert {f.name for f in fields(Schedule)} == covered
     assert all(getattr(OURS, f) != getattr(AUTHORS, f) for f in covered)

@@ -61,6 +61,8 @@ async def run_grounding(request: GroundRequest, ctx: JobContext) -> GroundResult
     finally:
         if run.state.early_fine is not None:
             run.state.early_fine.cancel()
+        if run.state.encoding is not None:
+            run.state.encoding.cancel()
         _write(run, "trace.json", run.trace.to_json(
             outcome=outcome, fallbacks=run.state.fallbacks, accounting=run.meter.accounting.model_dump(),
             timings=run.meter.timings))

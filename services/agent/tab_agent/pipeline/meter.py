@@ -12,6 +12,7 @@ import asyncio
 import contextlib
 import contextvars
 import time
+from collections import Counter
 from collections.abc import Coroutine, Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass
@@ -63,10 +64,13 @@ class Meter:
         self.accounting = JobAccounting()
         self.timings: dict[str, float] = {}
         self._reported = 0.0
+        #: Requests sent per path, answered or not (what a prefetch checks to keep out of a prompt's way).
+        self.sent: Counter[str] = Counter()
 
     async def call(self, service: Service, path: str, body: BaseModel, response: type[T]) -> T:
         """Check cancellation, call `service` and account for the answer (and for HTTP retries, failed or not)."""
         await self.ctx.check_cancelled()
+        self.sent[path] += 1
         client = _client(self.ctx.clients, service)
         start = time.perf_counter()
         out = await client.call(path, body, response, on_call=self._on_http)

@@ -107,6 +107,10 @@ class Schedule:
     #: segmented when Semantic Temporal Expansion walks them or MGE picks them (among those next to a frame the
     #: coarse filter kept), from the same cache.
     coarse_probe_frames: int | None
+    #: While the VLM parses the query, the segmenter computes and keeps the image embeddings of the coarse
+    #: filter's first frames (tools.frames), which the text prompt needs no parse for; the authors' skill runs
+    #: the segmenter only once the parse is known (reference-code.md#tools, tools 1 and 3).
+    encode_ahead: bool
 
     @property
     def prompt_layout(self) -> PromptLayout:
@@ -136,14 +140,14 @@ OURS = Schedule(
     geometric_association=True, single_candidate_shortcut=True, defer_doubtful_lone_candidate=True,
     ste_directions_concurrent=True, ste_shared_window_clip=True, ste_prepare_ahead=True, view_tries=MAX_VIEW_TRIES,
     fine_filter_capped=True, off_target_check=True, reidentify_collected=False, mge_capped_point_prompts=True,
-    shared_prompt_prefix=True, early_fine_filter=True, coarse_probe_frames=COARSE_PROBE_FRAMES,
+    shared_prompt_prefix=True, early_fine_filter=True, coarse_probe_frames=COARSE_PROBE_FRAMES, encode_ahead=True,
 )
 AUTHORS = Schedule(
     name="authors", frames_per_request=1, cache=False, coarse_presence_only=True, ste_window=1,
     geometric_association=False, single_candidate_shortcut=False, defer_doubtful_lone_candidate=False,
     ste_directions_concurrent=False, ste_shared_window_clip=False, ste_prepare_ahead=False, view_tries=None,
     fine_filter_capped=False, off_target_check=False, reidentify_collected=True, mge_capped_point_prompts=False,
-    shared_prompt_prefix=False, early_fine_filter=False, coarse_probe_frames=None,
+    shared_prompt_prefix=False, early_fine_filter=False, coarse_probe_frames=None, encode_ahead=False,
 )
 SCHEDULES: dict[str, Schedule] = {s.name: s for s in (OURS, AUTHORS)}
 

@@ -52,6 +52,7 @@ class PipelineState:
     frame_sets: dict[str, list[int]] = field(default_factory=dict)
     coarse_scores: dict[int, float] = field(default_factory=dict)
     early_fine: EarlyFineFilter | None = None
+    encoding: asyncio.Task[None] | None = None
     scores: dict[int, float] = field(default_factory=dict)
     reference: Track | None = None
     reference_score: float | None = None

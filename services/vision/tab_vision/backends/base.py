@@ -104,6 +104,13 @@ class PointSegmenter(Backend, Protocol):
 
 
 @runtime_checkable
+class ImageEncoder(Backend, Protocol):
+    def encode(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings) -> int:
+        """Compute and keep in `embeddings` the image embeddings of those `frames` it does not hold yet, as the
+        backend's own prompts would (same owner key); returns how many it computed."""
+
+
+@runtime_checkable
 class Detector(Backend, Protocol):
     def detect(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float
@@ -126,6 +133,7 @@ __all__ = [
     "Detection",
     "Detector",
     "FrameInput",
+    "ImageEncoder",
     "PointQuery",
     "PointSegmenter",
     "TextSegmenter",

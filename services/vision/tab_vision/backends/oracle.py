@@ -224,6 +224,10 @@ class OracleBackend:
     def realistic(self) -> bool:
         return self.config.profile == "realistic"
 
+    def _owner(self, encoder: str) -> str:
+        """The key of this backend's kept embeddings of `encoder` (tab_vision.embeddings)."""
+        return f"{self.identity}|{encoder}"
+
     def batch_cost(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings | None = None,
                    encoder: str = "") -> float:
         """Modeled seconds of one batch: `batch_cost_s` plus, per distinct frame, `frame_cost_s`, or
@@ -231,7 +235,7 @@ class OracleBackend:
         c = self.config
         unique = list({f.record.index: f for f in frames}.values())
         head = c.frame_cost_s if c.head_frame_cost_s is None else c.head_frame_cost_s
-        owner = f"{self.identity}|{encoder}"
+        owner = self._owner(encoder)
         reused = 0
         if embeddings is not None:
             for f in unique:
@@ -342,6 +346,18 @@ class OracleBackend:
     ) -> list[list[Detection]]:
         with self._modeled_gpu(self.batch_cost(frames, embeddings, SAM3_TRUNK)):
             return [self._instances(f, prompt, threshold, with_masks) for f in frames]
+
+    def encode(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings) -> int:
+        """Keep the trunk marker of every frame not yet held, at the full `frame_cost_s` per frame (the trunk is
+        ~90% of a frame's cost, `tab_sim.latency.sam3_head_share`; charging all of it keeps the model
+        conservative) plus `batch_cost_s`; a batch whose frames are all held costs nothing."""
+        owner = self._owner(SAM3_TRUNK)
+        missing = [f for f in {f.record.index: f for f in frames}.values() if embeddings.get(owner, f) is None]
+        if missing:
+            with self._modeled_gpu(self.config.batch_cost_s + self.config.frame_cost_s * len(missing)):
+                for f in missing:
+                    embeddings.put(owner, f, True, SAM3_EMBEDDING_BYTES)
+        return len(missing)
 
     def detect(
         self, frames: Sequence[FrameInput], prompt: str, threshold: float, text_threshold: float

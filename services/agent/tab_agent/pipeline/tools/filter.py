@@ -18,6 +18,7 @@ from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
 from tab_agent.pipeline.schedule import EARLY_FINE_STRIDE
 from tab_agent.pipeline.state import EarlyFineFilter
+from tab_agent.pipeline.tools.frames import first_coarse_request, job_frames, nearest_first, start_encode_ahead
 from tab_agent.pipeline.tools.parse import parsed_query
 from tab_schemas.common import StrictModel
 from tab_schemas.vision import DetectRequest, DetectResponse, FrameInstances, SegmentRequest, SegmentResponse
@@ -53,11 +54,7 @@ class FramesOut(StrictModel):
 
 async def read_image_files(run: Run, _: NoArgs) -> FramesOut:
     state = run.state
-    frames = [f.index for f in state.scene.valid_frames if f.pose_c2w is not None]
-    cap = state.options.max_frames
-    if cap is not None and len(frames) > cap:
-        picks = np.unique(np.linspace(0, len(frames) - 1, cap).round().astype(int))
-        frames = [frames[i] for i in picks]
+    frames = job_frames(state)
     if not frames:
         raise PipelineFailure("no_valid_frames", "the scene has no valid posed frame")
     state.frames = frames
@@ -107,9 +104,9 @@ async def _coarse_segments(run: Run, probe: list[int], threshold: float) -> dict
     (`vlm_filter`)."""
     schedule, state = run.state.schedule, run.state
     presence = schedule.coarse_presence_only
-    if not schedule.early_fine_filter or len(probe) < 2:
+    part = first_coarse_request(schedule, probe)
+    if len(part) == len(probe):
         return await segments(run, probe, threshold, presence_only=presence)
-    part = probe[::EARLY_FINE_STRIDE]
     first = await segments(run, part, threshold, presence_only=presence)
     kept = [f for f in part if first[f].instances]
     if kept:
@@ -164,6 +161,7 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
         early = None
     if early is None:
         picked = spread_pick(source, state.coarse_scores, cap)
+        _encode_unprobed(run, picked)
         kept = await _scene_filter(run, picked)
     else:
         # the judgments started during the coarse filter; fewer picks than the cap (a class seen in few frames)
@@ -172,12 +170,20 @@ async def vlm_filter(run: Run, args: VlmFilterArgs) -> FramesOut:
         room = None if cap is None else cap - len(early.frames)
         top_up = [] if room == 0 else spread_pick([f for f in source if f not in chosen], state.coarse_scores, room)
         picked = sorted([*early.frames, *top_up])
+        _encode_unprobed(run, picked)
         kept = sorted([*await early.task, *(await _scene_filter(run, top_up) if top_up else [])])
     if not kept:
         run.fallback("fine_filter_empty:reverted_to_coarse")
         kept = picked
     state.frame_sets["fine"] = sorted(kept)
     return FramesOut(frames="fine", count=len(kept), first=min(kept), last=max(kept))
+
+
+def _encode_unprobed(run: Run, picks: list[int]) -> None:
+    """While the VLM judges and scores, the segmenter encodes the unprobed frames next to the coarse filter's,
+    nearest to the picks first (where the reference view will be): STE and MGE segment them later."""
+    state = run.state
+    start_encode_ahead(run, nearest_first(state.frame_sets.get("unprobed", []), picks, state.frames))
 
 
 async def _scene_filter(run: Run, frames: list[int]) -> list[int]:

@@ -9,6 +9,7 @@ from tab_agent.pipeline.context import PipelineFailure
 from tab_agent.pipeline.endpoints import VLM_PARSE
 from tab_agent.pipeline.registry import NoArgs, ToolUsageError
 from tab_agent.pipeline.run import Run
+from tab_agent.pipeline.tools.frames import first_coarse_request, job_frames, start_encode_ahead
 from tab_schemas.common import StrictModel
 from tab_schemas.vlm import ParsedQuery, ParseQueryRequest, ParseQueryResponse
 
@@ -18,10 +19,13 @@ class ParseOut(StrictModel):
 
 
 async def query_parse(run: Run, _: NoArgs) -> ParseOut:
-    out = await run.meter.call("vlm", VLM_PARSE, ParseQueryRequest(query=run.state.request.query), ParseQueryResponse)
+    state = run.state
+    if state.options.coarse == "segment":  # the segmenter encodes the coarse filter's first frames meanwhile
+        start_encode_ahead(run, first_coarse_request(state.schedule, state.schedule.coarse_probe(job_frames(state))))
+    out = await run.meter.call("vlm", VLM_PARSE, ParseQueryRequest(query=state.request.query), ParseQueryResponse)
     if out.status != "ok" or out.parsed is None:
         raise PipelineFailure("query_unparseable", "the VLM's query parse could not be read", {"raw": out.raw})
-    run.state.parsed = out.parsed
+    state.parsed = out.parsed
     return ParseOut(parsed=out.parsed)
 
 

@@ -1,14 +1,16 @@
-"""POST /v1/segment, /v1/segment-points, /v1/detect."""
+"""POST /v1/segment, /v1/segment-points, /v1/detect, /v1/encode."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Request
 
 from tab_common.routes import declared_route
-from tab_schemas.endpoints import VISION_DETECT, VISION_SEGMENT, VISION_SEGMENT_POINTS
+from tab_schemas.endpoints import VISION_DETECT, VISION_ENCODE, VISION_SEGMENT, VISION_SEGMENT_POINTS
 from tab_schemas.vision import (
     DetectRequest,
     DetectResponse,
+    EncodeRequest,
+    EncodeResponse,
     SegmentPointsRequest,
     SegmentPointsResponse,
     SegmentRequest,
@@ -38,3 +40,10 @@ async def detect(body: DetectRequest, request: Request) -> DetectResponse:
     """Open-vocabulary boxes of a text prompt in each frame."""
     service = get_service(request)
     return await run_limited(request, lambda: service.detect(body))
+
+
+@declared_route(router, VISION_ENCODE)
+async def encode(body: EncodeRequest, request: Request) -> EncodeResponse:
+    """Compute and keep the frames' image embeddings now, for the prompts that follow on this replica."""
+    service = get_service(request)
+    return await run_limited(request, lambda: service.encode(body))
