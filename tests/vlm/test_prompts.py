@@ -80,12 +80,15 @@ def test_one_block_can_be_overridden(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("kind", ["scene_filter", "score"])
 def test_shared_prefix_layout_puts_the_image_before_the_judgment(kind: str) -> None:
-    """Every judgment of one frame opens with the same system prompt and image (a prefix cache reuses them); the
-    judgment's own system text follows the image, and the simulated VLM still recognises it."""
+    """Every judgment of one frame opens with the same system prompt, holding every such judgment's instructions
+    (the paper's text, unchanged), and the same image (a prefix cache reuses them); the task is named after the
+    image, and the simulated VLM still recognises it."""
 
     system, user = build_messages(kind, [IMG], layout="shared_prefix", **_variables(kind))
     assert system.text.startswith(SHARED_SYSTEM_MARKER)
-    assert user.parts[0] is IMG and isinstance(user.parts[1], str) and user.parts[1].startswith(MARKERS[kind])
+    for shared in ("scene_filter", "score"):
+        assert render_text(f"{shared}.system.j2") in system.text
+    assert user.parts[0] is IMG and user.parts[1] == f'Task "{kind}".' and MARKERS[kind] not in user.text
     paper_system, paper_user = build_messages(kind, [IMG], **_variables(kind))
     assert paper_system.text.startswith(MARKERS[kind]) and paper_user.parts[0] is IMG
     other = "score" if kind == "scene_filter" else "scene_filter"

@@ -31,9 +31,11 @@ Query = Annotated[str, Field(min_length=1, max_length=1000), AfterValidator(_che
 AnswerStatus = Literal["ok", "unparseable", "invalid"]
 PromptLayout = Literal["shared_prefix", "per_tool"]
 """Where a per-frame judgment's instructions go. `per_tool` (the reference code's): each tool's own system
-prompt, then the image and the question. `shared_prefix`: one system prompt for every judgment, the image first
-and the tool's instructions after it, so that every judgment of one frame (and of later queries on the same
-scene) starts with the same tokens and a server with prefix caching computes that image once."""
+prompt, then the image and the question. `shared_prefix`: one system prompt holding the instructions of every
+image-first judgment (the fine filter's and the scoring's, the paper's text unchanged), then the image, then the
+name of the task and the query's own text, so that every judgment of one frame (and of later queries on the same
+scene) starts with the same tokens: a server with prefix caching computes the instructions once and each image
+once, and prefills only the task's name and the query text per call."""
 _LAYOUT_DESCRIPTION = "Prompt layout (tab_schemas.vlm.PromptLayout): the same judgment, a cacheable prefix or not."
 _RAW_DESCRIPTION = "The model's last reply text (for traces and debugging)."
 

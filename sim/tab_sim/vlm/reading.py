@@ -11,7 +11,7 @@ import base64
 import json
 import re
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import cv2
 import numpy as np
@@ -35,7 +35,9 @@ _MARK = re.compile(r"^ID (\d+): box \[([^\]]+)\]", re.MULTILINE)
 
 
 SHARED_SYSTEM_MARKER = "You are the visual judge of a 3D visual grounding agent."
-"""Opening of the vlm-proxy's shared system prompt: the judgment's own system text follows the first image."""
+"""Opening of the vlm-proxy's shared system prompt (every image-first judgment's instructions): the user message
+names the task right after the first image (`Task "<kind>".`)."""
+_TASK = re.compile(r'^Task "(\w+)"\.')
 
 
 def _kind_after_first_image(messages: list[dict[str, Any]]) -> SimKind:
@@ -45,10 +47,9 @@ def _kind_after_first_image(messages: list[dict[str, Any]]) -> SimKind:
         if message.get("role") != "user" or not isinstance(parts, list) or len(parts) < 2:
             continue
         if parts[0].get("type") == "image_url" and parts[1].get("type") == "text":
-            text = str(parts[1].get("text", ""))
-            for k, marker in MARKERS.items():
-                if text.startswith(marker):
-                    return k
+            named = _TASK.match(str(parts[1].get("text", "")))
+            if named and named.group(1) in ("scene_filter", "score"):
+                return cast(SimKind, named.group(1))
     raise UnreadableRequest("a shared-prefix request must name its judgment right after the image")
 
 
@@ -105,9 +106,11 @@ def _floats(text: str) -> list[float]:
 def read_request(messages: list[dict[str, Any]]) -> ReadRequest:
     """Classify by the system prompt and collect images (in order) with the box named before each."""
     system = " ".join(m["content"] for m in messages if m.get("role") == "system" and isinstance(m["content"], str))
-    kind: SimKind = next((k for k, marker in MARKERS.items() if marker in system), "planner")
-    if kind == "planner" and system.startswith(SHARED_SYSTEM_MARKER):
+    kind: SimKind
+    if system.startswith(SHARED_SYSTEM_MARKER):  # it quotes several judgments' instructions: the task is named
         kind = _kind_after_first_image(messages)
+    else:
+        kind = next((k for k, marker in MARKERS.items() if marker in system), "planner")
     texts: list[str] = []
     images: list[ShownImage] = []
     plain: list[dict[str, str]] = []

@@ -91,10 +91,10 @@ class Schedule:
     #: one batch; the authors take every visible coarse frame (reference-code.md#geometric-expansion: C <= M) and
     #: choose among its text-prompted instances.
     mge_capped_point_prompts: bool
-    #: The fine filter's and the scoring's prompts open with one shared system prompt and the frame's image, so
-    #: that a server with prefix caching computes each frame's image once for both judgments and for later
-    #: queries on the scene (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system
-    #: prompt before the image.
+    #: The fine filter's and the scoring's prompts open with one shared system prompt (both judgments'
+    #: instructions) and the frame's image, so that a server with prefix caching computes the instructions once
+    #: and each frame's image once for both judgments and for later queries on the scene
+    #: (tab_schemas.vlm.PromptLayout); the reference code gives each tool its own system prompt before the image.
     shared_prompt_prefix: bool
     #: The coarse filter segments every `EARLY_FINE_STRIDE`-th probed frame first and the rest after; the fine
     #: filter's VLM judgments of the first part's picks run meanwhile (the VLM and the segmenter are different

@@ -30,6 +30,9 @@ from tab_vlm.backends.base import ImagePart, Message, VideoPart
 
 PromptKind = Literal["parse_query", "scene_filter", "score", "verify_track", "select_mark"]
 PROMPT_KINDS: tuple[PromptKind, ...] = ("parse_query", "scene_filter", "score", "verify_track", "select_mark")
+#: The judgments whose prompts open with the frame's image: in the shared-prefix layout their instructions all go
+#: into the one shared system prompt, so that none of them is prefilled again for a frame or a job.
+SHARED_PREFIX_KINDS: tuple[PromptKind, ...] = ("scene_filter", "score")
 IMAGE_SLOT = "[[IMAGE]]"
 VIDEO_SLOT = "[[VIDEO]]"
 
@@ -83,7 +86,9 @@ def build_messages(
     (at most one) takes `video`.
 
     With `layout="shared_prefix"` and a user template that opens with its image, the system message is the one
-    shared by every judgment and the kind's own system text follows the image (tab_schemas.vlm.PromptLayout).
+    shared by every judgment of `SHARED_PREFIX_KINDS`, holding all their system texts (rendered without request
+    variables, so it is the same for every request); the user message names the task after the image
+    (tab_schemas.vlm.PromptLayout).
     """
     system = render_text(f"{kind}.system.j2", override_dir, **variables)
     user = render_text(f"{kind}.user.j2", override_dir, as_video=video is not None, **variables)
@@ -102,20 +107,34 @@ def build_messages(
             parts.append(next(media))
         elif video is not None:
             parts.append(video)
-    if layout == "shared_prefix" and parts and isinstance(parts[0], ImagePart):
-        shared = render_text("shared.system.j2", override_dir)
-        return Message("system", (shared,)), Message("user", (parts[0], system, *parts[1:]))
+    if layout == "shared_prefix" and kind in SHARED_PREFIX_KINDS and parts and isinstance(parts[0], ImagePart):
+        return (Message("system", (shared_system(override_dir),)),
+                Message("user", (parts[0], task_line(kind), *parts[1:])))
     return Message("system", (system,)), Message("user", tuple(parts))
+
+
+def shared_system(override_dir: Path | None = None) -> str:
+    """The shared-prefix layout's system prompt: every `SHARED_PREFIX_KINDS` judgment's instructions."""
+    tasks = {kind: render_text(f"{kind}.system.j2", override_dir) for kind in SHARED_PREFIX_KINDS}
+    return render_text("shared.system.j2", override_dir, tasks=tasks)
+
+
+def task_line(kind: PromptKind) -> str:
+    """What follows the image in the shared-prefix layout: the task asked of it, by its name in the system prompt."""
+    return f'Task "{kind}".'
 
 
 __all__ = [
     "IMAGE_SLOT",
     "MARKERS",
     "PROMPT_KINDS",
+    "SHARED_PREFIX_KINDS",
     "VIDEO_SLOT",
     "PromptError",
     "PromptKind",
     "build_messages",
     "environment",
     "render_text",
+    "shared_system",
+    "task_line",
 ]
