@@ -23,8 +23,8 @@ from tab_agent.pipeline.schedule import EARLY_FINE_STRIDE, Schedule
 from tab_agent.pipeline.state import PipelineState
 from tab_schemas.vision import EncodeRequest, EncodeResponse
 
-#: Frames per encode-ahead request: one batch of the vision service (TAB_VISION_BATCH_SIZE's default), so that
-#: the segmenter is free for the coarse filter at most one batch after the parse returns.
+#: Frames per encode-ahead request: one batch of the vision service (TAB_VISION_BATCH_SIZE's default), so that a
+#: prompt the job sends meanwhile waits for one batch at most.
 ENCODE_AHEAD_FRAMES = 8
 #: The requests that prompt the segmenter: once the job sends one, an encode-ahead stops (it would delay it).
 _SEGMENTER_PROMPTS = (VISION_SEGMENT, VISION_SEGMENT_POINTS, VISION_DETECT)
