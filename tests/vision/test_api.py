@@ -88,6 +88,19 @@ async def test_segment_points_and_detect_over_http(root: Path, make_client: AppF
     assert all(i["mask"] is None and i["area"] == 0 for r in det["results"] for i in r["instances"])
 
 
+async def test_encode_keeps_frames_for_the_prompts_that_follow(root: Path, make_client: AppFactory) -> None:
+    async with make_client(_settings(root, embedding_cache_mb=64)) as client:
+        first = (await client.post("/v1/encode", json={"scene_id": MINI_ID, "frames": [0, 1, 1]})).json()
+        again = (await client.post("/v1/encode", json={"scene_id": MINI_ID, "frames": [1, 2]})).json()
+        seg = await client.post("/v1/segment", json={"scene_id": MINI_ID, "frames": [0, 1, 2], "prompt": "chair"})
+    assert (first["encoded"], first["held"], first["reusable"]) == (2, 0, True)
+    assert (again["encoded"], again["held"], again["accounting"]["frames"]) == (1, 1, 2)
+    assert seg.status_code == 200 and [len(r["instances"]) for r in seg.json()["results"]] == [2, 1, 0]
+    async with make_client(_settings(root, embedding_cache_mb=0)) as client:
+        off = (await client.post("/v1/encode", json={"scene_id": MINI_ID, "frames": [0]})).json()
+    assert (off["encoded"], off["reusable"], off["accounting"]["model_calls"]) == (0, False, 0)
+
+
 async def test_marks_draw_one_distinct_id_patch_per_instance(root: Path, make_client: AppFactory) -> None:
     marks = [{"id": i, "box_xyxy": list(map(float, LAYOUT[0][oid]))} for i, oid in enumerate((0, 1, 2))]
     async with make_client(_settings(root)) as client:
@@ -180,6 +193,17 @@ async def test_a_full_replica_answers_429_busy_with_retry_after(root: Path, make
         ("/v1/segment-points", {"scene_id": MINI_ID, "prompts": [{"frame": 7, "points": [[1, 1]]}]}, 404,
          "frame_not_found"),
         ("/v1/marks", {"scene_id": MINI_ID, "frame": 0, "marks": [], "out": "../x.png"}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": "nope", "frames": [0]}, 404, "scene_not_found"),
+        ("/v1/encode", {"scene_id": "../" + MINI_ID, "frames": [0]}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": "s" * 300, "frames": [0]}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [0, 99]}, 404, "frame_not_found"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": []}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [-1]}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [1.5]}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": ["NaN"]}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [0] * 2001}, 422, "validation_error"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [0], "backend": "sam9"}, 422, "unknown_backend"),
+        ("/v1/encode", {"scene_id": MINI_ID, "frames": [0], "extra": 1}, 422, "validation_error"),
     ],
 )
 async def test_bad_input_gets_a_4xx_with_a_code(

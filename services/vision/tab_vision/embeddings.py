@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from collections.abc import Hashable
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,6 +86,11 @@ class SceneEmbeddings:
 
     def put(self, owner: str, frame: FrameInput, value: Any, nbytes: int) -> None:
         self.cache.put(self._key(owner, frame), value, nbytes)
+
+    def missing(self, owner: str, frames: Sequence[FrameInput]) -> list[FrameInput]:
+        """The distinct frames of `frames` (first occurrence, in order) whose embedding `owner` does not hold:
+        what an encode-ahead has to compute."""
+        return [f for f in {f.record.index: f for f in frames}.values() if self.get(owner, f) is None]
 
 
 __all__ = ["EmbeddingCache", "SceneEmbeddings"]

@@ -235,23 +235,24 @@ class VisionService:
 
     def encode(self, req: EncodeRequest) -> EncodeResponse:
         """The image embeddings of `req.frames` computed and kept for the prompts that follow (the agent sends this
-        while the VLM parses the query and the segmenter would otherwise idle). A backend that keeps none, or a
-        replica without embedding memory, does nothing: a prefetch is never an error."""
+        while the segmenter would otherwise idle). A backend that keeps none, or a replica without embedding
+        memory, does nothing: a prefetch is never an error."""
         start = time.perf_counter()
         backend = self.registry.segmenter(req.backend)
         frames = self.frames(self.scene(req.scene_id), list(dict.fromkeys(req.frames)))
         embeddings = self._embeddings(req.scene_id, use_cache=True)
         work = _Work()
-        if embeddings is not None and isinstance(backend, ImageEncoder):
+        target = (backend, embeddings) if embeddings is not None and isinstance(backend, ImageEncoder) else None
+        if target is not None:
+            encoder, kept = target
             for batch in _batches(frames, self.batch_size):
                 computed = self._call(backend.name, "encode", len(batch),
-                                      lambda batch=batch: backend.encode(batch, embeddings))
+                                      lambda batch=batch: encoder.encode(batch, kept))
                 work.model_calls += 1 if computed else 0
                 work.computed += computed
                 work.hits += len(batch) - computed
         return EncodeResponse(backend=backend.name, model=backend.model_id, encoded=work.computed, held=work.hits,
-                              reusable=embeddings is not None and isinstance(backend, ImageEncoder),
-                              accounting=self._accounting(work, len(frames), start))
+                              reusable=target is not None, accounting=self._accounting(work, len(frames), start))
 
     def segment_points(self, req: SegmentPointsRequest) -> SegmentPointsResponse:
         start = time.perf_counter()

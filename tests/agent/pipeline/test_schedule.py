@@ -310,6 +310,27 @@ async def test_coarse_probe(scene: tuple[Path, ReferringQuery], runs: dict[str, 
     assert later and not later & coarse  # in-between frames, each segmented once
 
 
+async def _in_flight_when_sent(scene: tuple[Path, ReferringQuery], job: str, sent: tuple[str, str],
+                               watched: tuple[str, str]) -> list[int]:
+    """Run ours once; each time the job sends `sent` (service, path), how many `watched` requests are in flight."""
+    root, q = scene
+    seen: list[int] = []
+    async with service_stack(root, **PERFECT) as clients:
+        client, other = getattr(clients, sent[0]), getattr(clients, watched[0])
+        call = client.call
+
+        async def spy(path: str, body: Any, response: Any, **kw: Any) -> Any:
+            if path == sent[1]:
+                seen.append(other.in_flight(watched[1]))
+            return await call(path, body, response, **kw)
+
+        client.call = spy
+        ctx = FakeContext(job_id=job, data_root=root, clients=clients)
+        await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
+                                          options=GroundOptions(**OPTIONS)), ctx)
+    return seen
+
+
 async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[str, Logged]) -> None:
     """Ours segments every other probed frame first and judges that part's picks on the VLM while the segmenter
     works on the rest; the authors judge only after the whole coarse filter, picks from all of it."""
@@ -320,20 +341,8 @@ async def test_early_fine_filter(scene: tuple[Path, ReferringQuery], runs: dict[
     judged = {f for b in ours.bodies(VLM_SCENE_FILTER) for f in _frames(b)}
     assert judged and judged <= set(parts[0])  # the first part holds more target frames than the cap (4) here
     assert {f for b in authors.bodies(VLM_SCENE_FILTER) for f in _frames(b)} - set(probe[::2])
-    root, q = scene
-    segmenting: list[int] = []
-    async with service_stack(root, **PERFECT) as clients:
-        judge = clients.vlm.call
-
-        async def spy(path: str, body: Any, response: Any, **kw: Any) -> Any:
-            if path == VLM_SCENE_FILTER:
-                segmenting.append(clients.vision.in_flight(VISION_SEGMENT))
-            return await judge(path, body, response, **kw)
-
-        clients.vlm.call = spy  # type: ignore[method-assign]
-        ctx = FakeContext(job_id="early_overlap", data_root=root, clients=clients)
-        await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
-                                          options=GroundOptions(**OPTIONS)), ctx)
+    segmenting = await _in_flight_when_sent(scene, "early_overlap", ("vlm", VLM_SCENE_FILTER),
+                                            ("vision", VISION_SEGMENT))
     assert segmenting and segmenting[0] == 1  # the rest was being segmented when the judging started
 
 
@@ -350,21 +359,9 @@ async def test_encode_ahead(scene: tuple[Path, ReferringQuery], runs: dict[str, 
     assert during_parse and all(len(b) <= ENCODE_AHEAD_FRAMES for b in during_parse)
     assert flat == _frames(vision[coarse_at][1])[: len(flat)]
     assert not authors.bodies(VISION_ENCODE)
-    root, q = scene
-    parsing: list[int] = []
-    async with service_stack(root, **PERFECT) as clients:
-        see = clients.vision.call
-
-        async def spy(path: str, body: Any, response: Any, **kw: Any) -> Any:
-            if path == VISION_ENCODE:
-                parsing.append(clients.vlm.in_flight(VLM_PARSE))
-            return await see(path, body, response, **kw)
-
-        clients.vision.call = spy  # type: ignore[method-assign]
-        ctx = FakeContext(job_id="encode_overlap", data_root=root, clients=clients)
-        await run_grounding(GroundRequest(scene_id="synthS", query=q.description,
-                                          options=GroundOptions(**OPTIONS)), ctx)
+    parsing = await _in_flight_when_sent(scene, "encode_overlap", ("vision", VISION_ENCODE), ("vlm", VLM_PARSE))
     assert parsing and parsing[0] == 1  # the first batch went while the parse was in flight
+    root, q = scene
     monkeypatch.setitem(SCHEDULES, "ours", replace(OURS, coarse_probe_frames=10))
     probed = await _run(root, q.description, "ours", "encode_unprobed")
     coarse = {f for b in probed.bodies(VISION_SEGMENT)[:2] for f in _frames(b)}

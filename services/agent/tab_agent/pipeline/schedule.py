@@ -107,9 +107,10 @@ class Schedule:
     #: segmented when Semantic Temporal Expansion walks them or MGE picks them (among those next to a frame the
     #: coarse filter kept), from the same cache.
     coarse_probe_frames: int | None
-    #: While the VLM parses the query, the segmenter computes and keeps the image embeddings of the coarse
-    #: filter's first frames (tools.frames), which the text prompt needs no parse for; the authors' skill runs
-    #: the segmenter only once the parse is known (reference-code.md#tools, tools 1 and 3).
+    #: While the segmenter would idle, it computes and keeps image embeddings (tools.frames): the coarse filter's
+    #: first frames while the VLM parses the query (the trunk needs no prompt), the unprobed frames next to the
+    #: coarse ones while it judges and scores; the authors' skill runs the segmenter only when a prompt asks
+    #: (reference-code.md#tools, tools 1 and 3).
     encode_ahead: bool
 
     @property

@@ -156,8 +156,7 @@ class _Sam3Trunk(_HFBackend):
     def encode(self, frames: Sequence[FrameInput], embeddings: SceneEmbeddings) -> int:
         """The trunk outputs of the frames `embeddings` does not hold, kept under the key the prompts read (the
         text model's and the tracker's alike); only the image processor runs, no prompt is needed."""
-        owner = self._trunk_owner
-        missing = [f for f in {f.record.index: f for f in frames}.values() if embeddings.get(owner, f) is None]
+        missing = embeddings.missing(self._trunk_owner, frames)
         if missing:
             pixels = self.processor.image_processor(images=self._images(missing), return_tensors="pt")
             self._trunks(missing, self._to_device(pixels)["pixel_values"], embeddings)

@@ -352,7 +352,7 @@ class OracleBackend:
         ~90% of a frame's cost, `tab_sim.latency.sam3_head_share`; charging all of it keeps the model
         conservative) plus `batch_cost_s`; a batch whose frames are all held costs nothing."""
         owner = self._owner(SAM3_TRUNK)
-        missing = [f for f in {f.record.index: f for f in frames}.values() if embeddings.get(owner, f) is None]
+        missing = embeddings.missing(owner, frames)
         if missing:
             with self._modeled_gpu(self.config.batch_cost_s + self.config.frame_cost_s * len(missing)):
                 for f in missing:
