@@ -20,7 +20,7 @@ from tab_eval.report import to_markdown, write_chart
 from tab_eval.runner import EvalConfig, run_eval
 from tab_eval.scoring import Table
 from tab_eval.stack import dev_stack
-from tab_eval.summary import ABLATION_CONFIGS, ablation_figures, ablation_table
+from tab_eval.summary import ABLATION_CONFIGS, ABLATION_METRICS, ablation_figures, ablation_table
 from tab_eval.synthetic import SceneSpec, clear_model_caches, ensure_scene, load_scene_set, register
 from tab_schemas.agent import GroundOptions
 
@@ -84,18 +84,23 @@ def write_reports(table: Table, figures: dict[str, float | int], n: int, args: a
     paths[0].write_text(json.dumps({"meta": meta, "figures": figures}, indent=1) + "\n")
     paths[1].write_text(to_markdown(table) + f"\n{n} queries over {args.scenes} noisy synthetic scenes of "
                         f"{args.frames} frames (seeds {base}..{base + args.scenes - 1}), realistic simulators.\n")
-    write_chart(table, paths[2])
+    write_chart(table, paths[2], ABLATION_METRICS)
     return paths
 
 
 def headline(figures: dict[str, float | int], n: int) -> dict[str, float | int]:
-    """The last-line JSON: per row Acc@0.25, Acc@0.5 and mean IoU; the full row by unique and multiple."""
+    """The last-line JSON: per row Acc@0.25, Acc@0.5 and mean IoU; the full row by unique and multiple, and its
+    paired Acc@0.5 difference to every other row with its interval."""
     out: dict[str, float | int] = {"queries": n}
     for name, _, _ in ABLATION_CONFIGS:
         for key in ("acc25", "acc50", "miou"):
             out[f"{name}_{key}"] = figures.get(f"{name}_{key}", 0.0)
     out["full_unique_acc50"] = figures.get("full_unique_acc50", 0.0)
     out["full_multiple_acc50"] = figures.get("full_multiple_acc50", 0.0)
+    for name, _, _ in ABLATION_CONFIGS:
+        for key in (f"full_minus_{name}_acc50", f"full_minus_{name}_acc50_ci95"):
+            if key in figures:
+                out[key] = figures[key]
     return out
 
 

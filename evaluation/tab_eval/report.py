@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -26,14 +27,16 @@ def to_markdown(table: Table) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_chart(table: Table, path: Path) -> None:
-    """Grouped bars: one group per configuration, one bar per split x threshold."""
+def write_chart(table: Table, path: Path, columns: Sequence[str] | None = None) -> None:
+    """Grouped bars: one group per configuration, one bar per split x threshold (`columns`, default every column
+    after the two switches; each cell starts with a percentage)."""
     fig = Figure(figsize=(9, 4.2), dpi=120)  # the object API renders with Agg, no pyplot state
     ax = fig.subplots()
-    metric_cols = table.columns[2:]
+    metric_cols = list(columns or table.columns[2:])
     width = 0.8 / len(metric_cols)
     for j, col in enumerate(metric_cols):
-        values = [float(row[2 + j].split()[0]) for row in table.rows]
+        k = table.columns.index(col)
+        values = [float(row[k].split()[0]) for row in table.rows]
         xs = [i + (j - (len(metric_cols) - 1) / 2) * width for i in range(len(table.rows))]
         ax.bar(xs, values, width, label=col)
     ax.set_xticks(range(len(table.rows)), [f"STE {r[0]} / MGE {r[1]}" for r in table.rows])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -18,6 +19,8 @@ ABLATION_CONFIGS: tuple[tuple[str, bool, bool], ...] = (
     ("ste", True, False),
     ("full", True, True),
 )
+#: The ablation table's per-row metrics (the chart's bars); its last two columns compare each row with the full one.
+ABLATION_METRICS: tuple[str, ...] = ("unique @0.5", "multiple @0.5", "overall @0.25", "overall @0.5", "mean IoU")
 
 
 @dataclass(frozen=True)
@@ -136,6 +139,9 @@ def ablation_figures(records_by_config: dict[str, list[ResultRecord]]) -> dict[s
     """Per row: Acc@0.25/0.5 (rounded IoU) and mean IoU with 95% bootstrap intervals, and the full row's split by
     the official unique rule (`type_scanrefer`, else the raw-label rule)."""
     out: dict[str, float | int] = {}
+    # in query order, not completion order: a bootstrap interval resamples positions, so a concurrent run's order
+    # would otherwise move the bounds from one run of the same answers to the next
+    records_by_config = {name: sorted(records, key=ResultRecord.key) for name, records in records_by_config.items()}
     for name, records in records_by_config.items():
         ious = _ious(records)
         out[f"{name}_n"] = len(ious)
@@ -148,35 +154,75 @@ def ablation_figures(records_by_config: dict[str, list[ResultRecord]]) -> dict[s
             sub = [v for r, v in zip(records, ious, strict=True) if (r.type_scanrefer or r.type) == split]
             out[f"{name}_{split}_n"] = len(sub)
             out[f"{name}_{split}_acc50"] = round(float(np.mean([v >= 0.5 for v in sub])) if sub else 0.0, 4)
+        # the misses at 0.5 by kind: another object is the Think half's, a poor box of the right one the Build
+        # half's, which is all the expansions can change
+        misses = Counter(metrics.classify_failure(v if r.has_box else None, 0.5) for r, v in zip(records, ious,
+                                                                                                 strict=True))
+        for kind in metrics.Failure:
+            out[f"{name}_fail50_{kind.value}"] = misses.get(kind, 0)
+    if "full" in records_by_config:
+        for name, records in records_by_config.items():
+            if name != "full":
+                out.update(paired_difference(records_by_config["full"], records, f"full_minus_{name}"))
+    return out
+
+
+def paired_difference(a: list[ResultRecord], b: list[ResultRecord], prefix: str) -> dict[str, Any]:
+    """Row a minus row b on the queries both answered (matched by query key): the mean per-query difference of
+    Acc@0.5 and of IoU with a paired 95% bootstrap interval (queries resampled together, so a query that every row
+    gets right or wrong adds no noise, as it does to two separate intervals), and the queries only a gets right at
+    0.5 (`wins`) or only b (`losses`). Separate intervals that overlap do not show two rows equal; this one does
+    when it holds 0."""
+    by_key = {r.key(): iou for r, iou in zip(b, _ious(b), strict=True)}
+    pairs = [(iou, by_key[r.key()]) for r, iou in zip(a, _ious(a), strict=True) if r.key() in by_key]
+    out: dict[str, Any] = {f"{prefix}_n": len(pairs),
+                           f"{prefix}_wins": sum(x >= 0.5 > y for x, y in pairs),
+                           f"{prefix}_losses": sum(y >= 0.5 > x for x, y in pairs)}
+    for key, diffs in (("acc50", [float(x >= 0.5) - float(y >= 0.5) for x, y in pairs]),
+                       ("miou", [x - y for x, y in pairs])):
+        lo, hi = metrics.bootstrap_ci(diffs)
+        out[f"{prefix}_{key}"] = round(float(np.mean(diffs)) if diffs else 0.0, 4)
+        out[f"{prefix}_{key}_ci95"] = [round(lo, 4), round(hi, 4)]
     return out
 
 
 def ablation_table(figures: dict[str, float | int]) -> Table:
     """The paper's Table 4 shape, one row per configuration, with 95% bootstrap intervals over queries."""
-    cols = ["STE", "MGE", "unique @0.5", "multiple @0.5", "overall @0.25", "overall @0.5", "mean IoU"]
-    table = Table("ablation (Acc %, IoU rounded as in the paper; [95% bootstrap interval over queries])", cols)
+    cols = ["STE", "MGE", *ABLATION_METRICS, "full − row @0.5 [paired]", "wins / losses"]
+    table = Table("ablation (Acc %, IoU rounded as in the paper; [95% bootstrap interval over queries]; the last "
+                  "two columns: the full row minus this one, paired by query, and the queries only the full row / "
+                  "only this row gets right at 0.5)", cols)
 
-    def cell(name: str, key: str) -> str:
-        lo, hi = figures[f"{name}_{key}_ci95"]  # type: ignore[misc]  # an interval (see ablation_figures)
-        return f"{100 * float(figures[f'{name}_{key}']):.1f} [{100 * lo:.1f}, {100 * hi:.1f}]"
+    def cell(key: str, signed: bool = False) -> str:
+        if key not in figures:
+            return ""
+        lo, hi = figures[f"{key}_ci95"]  # type: ignore[misc]  # an interval (see ablation_figures)
+        fmt = "+.1f" if signed else ".1f"
+        return f"{100 * float(figures[key]):{fmt}} [{100 * lo:{fmt}}, {100 * hi:{fmt}}]"
 
     for name, ste, mge in ABLATION_CONFIGS:
         if f"{name}_n" not in figures:
             continue
+        versus = f"full_minus_{name}"
         table.rows.append(["yes" if ste else "-", "yes" if mge else "-",
                            f"{100 * float(figures[f'{name}_unique_acc50']):.1f}",
                            f"{100 * float(figures[f'{name}_multiple_acc50']):.1f}",
-                           cell(name, "acc25"), cell(name, "acc50"), cell(name, "miou")])
+                           cell(f"{name}_acc25"), cell(f"{name}_acc50"), cell(f"{name}_miou"),
+                           cell(f"{versus}_acc50", signed=True),
+                           f"{figures[f'{versus}_wins']} / {figures[f'{versus}_losses']}"
+                           if f"{versus}_wins" in figures else ""])
     return table
 
 
 __all__ = [
     "ABLATION_CONFIGS",
+    "ABLATION_METRICS",
     "WORK_RATIOS",
     "RunSummary",
     "ablation_figures",
     "ablation_table",
     "compare",
     "job_seconds",
+    "paired_difference",
     "summarise",
 ]

@@ -65,13 +65,45 @@ def bench_markdown(r: dict[str, Any]) -> str:
 
 
 def ablation_markdown(r: dict[str, Any]) -> str:
-    """The ablation table of `tab_eval.summary.ablation_table` (the paper's Table 4 shape, with intervals) and
-    what it ran on, from `ablation.json` as `make ablation` writes it."""
+    """The ablation table of `tab_eval.summary.ablation_table` (the paper's Table 4 shape, with intervals), what
+    it ran on, and the verdict on the paper's claim (both expansions together best), from `ablation.json` as
+    `make ablation` writes it."""
     meta = r["meta"]
     seeds = meta.get("scene_seeds") or ["?", "?"]
     return (to_markdown(ablation_table(r["figures"])) + f"\n{meta['queries']} queries over {meta['scenes']} noisy "
             f"synthetic scenes of {meta['frames']} frames (seeds {seeds[0]}..{seeds[-1]}), realistic simulators, "
-            f"{meta.get('date', '?')}.\n")
+            f"{meta.get('date', '?')}.{ablation_verdict(r['figures'])}\n")
+
+
+_ROW_NAMES = {"none": "no expansion", "mge": "MGE alone", "ste": "STE alone"}
+
+
+def ablation_verdict(figures: dict[str, Any]) -> str:
+    """One sentence per other row: is the full row ahead at Acc@0.5, and does the paired interval of the lead
+    exclude 0 (a clear lead) or hold it (within the noise of these queries)? Empty for reports without the paired
+    figures."""
+    parts = []
+    for name, label in _ROW_NAMES.items():
+        key = f"full_minus_{name}_acc50"
+        if key not in figures:
+            continue
+        diff, (lo, hi) = float(figures[key]), figures[f"{key}_ci95"]
+        if lo > 0:
+            verdict = "a clear lead: its paired interval excludes 0"
+        elif hi < 0:
+            verdict = "behind it: its paired interval excludes 0"
+        else:
+            verdict = "within the noise of these queries: its paired interval holds 0"
+        parts.append(f"over {label} {100 * diff:+.1f} points at Acc@0.5, {verdict}")
+    if not parts:
+        return ""
+    text = " The full row versus each other row, paired by query: " + "; ".join(parts) + "."
+    if "full_fail50_poor_extent" in figures and "mge_fail50_poor_extent" in figures:
+        text += (f" Of the full row's misses at 0.5, {figures['full_fail50_wrong_instance']} are boxes disjoint from"
+                 " the target (another object's: mostly a wrong reference view or mark, which no expansion repairs)"
+                 f" and {figures['full_fail50_poor_extent']} the target with a poor box; MGE alone has"
+                 f" {figures['mge_fail50_poor_extent']} such poor boxes, the room that adding STE to it has here.")
+    return text
 
 
 #: Marker name -> (report file under var/reports, renderer).
@@ -111,6 +143,7 @@ def current(text: str, name: str) -> str | None:
 __all__ = [
     "TABLES",
     "ablation_markdown",
+    "ablation_verdict",
     "bench_markdown",
     "current",
     "markers",

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from tab_eval.tables import TABLES, ablation_markdown, bench_markdown, current, render, splice
+from tab_eval.tables import TABLES, ablation_markdown, ablation_verdict, bench_markdown, current, render, splice
 
 ROOT = Path(__file__).resolve().parents[2]
 REPORTS = ROOT / "var" / "reports"
@@ -41,3 +41,17 @@ def test_splice_replaces_only_the_marked_block() -> None:
     out = splice(text, "bench", "new\n")
     assert out == "intro\n<!-- bench-table:begin -->\nnew\n<!-- bench-table:end -->\noutro\n"
     assert current(out, "bench") == "new\n" and splice("no markers", "bench", "x") == "no markers"
+
+
+def test_the_ablation_verdict_says_whether_each_lead_clears_its_paired_interval() -> None:
+    figures = {"full_minus_none_acc50": 0.09, "full_minus_none_acc50_ci95": [0.04, 0.14],
+               "full_minus_mge_acc50": 0.008, "full_minus_mge_acc50_ci95": [-0.017, 0.042],
+               "full_minus_ste_acc50": -0.05, "full_minus_ste_acc50_ci95": [-0.09, -0.01]}  # fmt: skip
+    text = ablation_verdict(figures)
+    assert "over no expansion +9.0 points at Acc@0.5, a clear lead" in text
+    assert "over MGE alone +0.8 points at Acc@0.5, within the noise" in text
+    assert "over STE alone -5.0 points at Acc@0.5, behind it" in text
+    assert ablation_verdict({}) == ""
+    misses = {"full_fail50_wrong_instance": 9, "full_fail50_poor_extent": 3, "mge_fail50_poor_extent": 4}
+    assert "9 are boxes disjoint from the target" in ablation_verdict({**figures, **misses})
+    assert "MGE alone has 4 such poor boxes" in ablation_verdict({**figures, **misses})

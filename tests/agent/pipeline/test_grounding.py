@@ -106,11 +106,14 @@ def _noisy_settings() -> tuple[dict[str, str], dict[str, str]]:
     return vision, simvlm
 
 
-@pytest.mark.xfail(strict=True, reason="under the honest simulators the full method is not first on these 10 queries: "
-                   "mean IoU none 0.876, MGE only 0.922, STE only 0.894, full 0.908 (measured after the surface-anchor "
-                   "prompts and the shrink-guard removal; the report seeds' 120-query ablation, make ablation, is the "
-                   "figure that counts; see the README)")
-async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is_best(scenes: Scenes) -> None:
+async def test_ablation_switches_change_exactly_the_expansion_stages(scenes: Scenes) -> None:
+    """Each row of `make ablation` runs the skill with only its expansion stages switched, on noisy data.
+
+    Which row is best is not asserted here: ten queries cannot tell rows apart (measured with the honest
+    simulators: mean IoU none 0.876, MGE only 0.922, STE only 0.894, full 0.908, and the full row's edge over MGE
+    alone is a handful of queries in 120). That claim is `make ablation`'s, with paired intervals, and
+    tests/eval/test_report_tables.py holds the README's wording to the committed report.
+    """
     # As `make ablation`: a 60-frame scene (30 are too sparse for temporal expansion to find adjacent views) and
     # its imperfect simulators (missed instances, spill, false positives, wrong VLM answers).
     qs = make_scene(scenes.root, "synthN", seed=11, frames=60, noisy=True)[:10]
@@ -131,11 +134,15 @@ async def test_ablation_switches_change_exactly_the_expansion_stages_and_full_is
                 assert set(r.stages_run) - set(expect) == base
                 if row == "a":
                     assert r.ste_frames == [r.reference_frame] and r.mge_frames == []
+                if row == "b":
+                    assert r.ste_frames == [r.reference_frame]
+                if row == "c":
+                    assert r.mge_frames == []
                 ious.append(_iou(scenes, "synthN", q, r))
             means[row] = sum(ious) / len(ious)
     print("ablation mean IoU:", {k: round(v, 4) for k, v in means.items()})
-    # measured with the honest simulators: a 0.876, b (MGE only) 0.922, c (STE only) 0.894, d 0.908
-    assert all(means["d"] > means[row] for row in "abc"), means
+    # most of these queries are grounded in every row (the expansions refine a box, they do not find the target)
+    assert all(m > 0.5 for m in means.values()), means
 
 
 async def test_threshold_is_lowered_and_kept(scenes: Scenes) -> None:
