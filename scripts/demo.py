@@ -52,6 +52,19 @@ def pick_query(folder: Path) -> ReferringQuery:
     return next((q for q in queries if not q.unique), queries[0])
 
 
+def verdict(iou: float, box: list[float], target_id: int, gt: GroundTruth) -> str:
+    """A hit at the benchmarks' 0.5, or what the box is instead: the simulated models err like models, and a miss
+    on this one query is one draw of what `make ablation` measures over 120."""
+    if iou >= 0.5:
+        return "[green]hit[/] at IoU 0.5, the benchmarks' stricter threshold"
+    others = [(iou_3d(box, [*o.center, *o.size]), o) for o in gt.objects if o.id != target_id and not o.structural]
+    best, other = max(others, key=lambda p: p[0], default=(0.0, None))
+    what = (f"the box is another object's, {other.label} {other.id} (IoU {best:.2f} with it)" if other and best >= 0.25
+            else "the box misses the target's extent")
+    return (f"[yellow]missed[/] at IoU 0.5: {what}. The simulated models err like models; `make ablation` measures "
+            "how often over 120 queries (README, Ablation), and the trace below shows each judgment.")
+
+
 def follow(job: Job) -> JobPublic:
     """Show the job's progress from its event stream (the client resumes a dropped stream with Last-Event-ID, and
     polls if it cannot); returns the finished job."""
@@ -111,6 +124,7 @@ def main() -> int:
     console.print(f"ground truth:            {[round(v, 3) for v in [*target.center, *target.size]]}")
     console.print(f"IoU vs ground truth: {iou:.3f}   reference frame {res.reference_frame}, mark {res.mark_id}, "
                   f"STE frames {len(res.ste_frames)}, MGE frames {len(res.mge_frames)}")
+    console.print(verdict(iou, res.aabb.as_list(), target.id, gt))
     console.print(f"accounting: {acc.vlm.model_calls} VLM calls ({acc.vlm.images} images, "
                   f"{acc.vlm.prompt_tokens + acc.vlm.completion_tokens} tokens), {vision_frames} segmented "
                   f"frame-prompt pairs, {acc.critical_path_rounds} sequential model rounds; job wall {res.wall_s} s")

@@ -25,6 +25,12 @@ class GroundOptions(StrictModel):
     secondary_view: bool = Field(
         default=False, description="The reference code's secondary-view expansion.", examples=[False]
     )
+    cross_view_check: bool = Field(
+        default=False,
+        description="Beyond the paper: also name the target in the next two ranked views, and take their object "
+        "when both agree in 3D and the reference view's choice lies apart from them (docs/evaluation.md).",
+        examples=[False],
+    )
     coarse: Literal["segment", "detect"] = Field(
         default="segment", description="Coarse filter model kind.", examples=["segment"]
     )

@@ -16,6 +16,7 @@ from tab_agent.pipeline.grounding import new_run
 from tab_agent.pipeline.planners.skill import SKILL
 from tab_agent.pipeline.schedule import MAX_VIEW_TRIES, STE_WINDOW
 from tab_agent.pipeline.state import Track
+from tab_agent.pipeline.tools import reference_view
 from tab_agent.pipeline.tools.geometric_expansion import MGE_MAX_POINT_PROMPTS
 from tab_agent.pipeline.tools.temporal_expansion import _off_target
 from tab_scenes.boxes import iou_xyxy
@@ -23,6 +24,7 @@ from tab_scenes.groundtruth import load_ground_truth, load_instance_mask
 from tab_scenes.store import load_scene
 from tab_schemas.agent import GroundOptions, GroundRequest, GroundResult
 from tab_schemas.groundtruth import GroundTruth, ReferringQuery
+from tab_schemas.vision import FrameInstances
 from tests.agent.pipeline.stack import FakeContext, iou, make_scene, service_stack
 
 
@@ -192,6 +194,41 @@ async def test_no_id_in_the_ranked_views_tries_the_next_ones_then_fails_with_a_c
     step = next(s for s in trace["steps"] if s["tool"] == "argmax_image_and_seg_id")
     tried = err.value.details["tried"]
     assert len(tried) == MAX_VIEW_TRIES and step["fallbacks"] == [f"no_id_in_view:{f}" for f in tried]
+
+
+async def test_cross_view_check_outvotes_a_wrong_mark_and_keeps_an_agreed_one(
+    scenes: Scenes, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`cross_view_check` names the target in the next two ranked views. With a wrong mark forced in the reference
+    view (another chair), the two other views agree on the target and the check takes it: a miss becomes a hit.
+    With every mark right, the views agree and nothing changes but the extra calls."""
+    qs = [(sid, q) for sid in ("synthA", "synthB") for q in scenes.queries[sid] if not q.unique]
+    sid, q = qs[0]
+    wrong_once: dict[str, bool] = {}
+    real = reference_view.select_mark
+
+    async def first_choice_wrong(run: object, frame: int, image: str, found: FrameInstances) -> int | None:
+        mark = await real(run, frame, image, found)  # type: ignore[arg-type]
+        job = run.job_dir_ref  # type: ignore[attr-defined]
+        if mark is not None and len(found.instances) > 1 and not wrong_once.get(job):
+            wrong_once[job] = True
+            return next(i.id for i in found.instances if i.id != mark)
+        return mark
+
+    perfect = {"vision": {"oracle_profile": "perfect"}, "simvlm": {"profile": "perfect"}}
+    async with service_stack(scenes.root, **perfect) as clients:
+        plain = await _ground(clients, scenes.root, sid, q.description, "cv_plain", cross_view_check=True)
+        assert not any(f.startswith("cross_view_check:") for f in plain.fallbacks)
+        off = await _ground(clients, scenes.root, sid, q.description, "cv_off")
+        assert plain.aabb == off.aabb and plain.reference_frame == off.reference_frame
+        checks = [b for p, b in clients.geometry.log if "/views/check_" in b.get("out", "")]
+        assert len(checks) == 3  # the reference view's target and the two other views', one cloud each
+        monkeypatch.setattr(reference_view, "select_mark", first_choice_wrong)
+        wrong = await _ground(clients, scenes.root, sid, q.description, "cv_wrong")
+        fixed = await _ground(clients, scenes.root, sid, q.description, "cv_fixed", cross_view_check=True)
+    assert _iou(scenes, sid, q, wrong) < 0.5 <= _iou(scenes, sid, q, fixed)
+    assert any(f.startswith(f"cross_view_check:{wrong.reference_frame}->") for f in fixed.fallbacks)
+    assert fixed.reference_frame != wrong.reference_frame
 
 
 async def test_mge_finding_nothing_falls_back_to_ste_frames(scenes: Scenes) -> None:

@@ -9,6 +9,7 @@ target in other frames.
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Sequence
 
 from pydantic import Field
@@ -21,12 +22,18 @@ from tab_agent.pipeline.state import Track
 from tab_agent.pipeline.tools.filter import frame_set, segments
 from tab_agent.pipeline.tools.parse import parsed_query
 from tab_schemas.common import StrictModel
+from tab_schemas.geometry import MaskedFrame
 from tab_schemas.vision import FrameInstances, Instance, Mark, MarksRequest, MarksResponse
 from tab_schemas.vlm import FrameImage, MarkBox, SelectMarkRequest, SelectMarkResponse
 
 #: A frame whose only candidate scores below this is tried after the other ranked views: SAM3's default detection
 #: threshold, so the candidate is one only a lowered threshold admitted (often a false positive of a similar class).
 LONE_CANDIDATE_MIN_SCORE = 0.5
+#: Distance (m) within which two views' single-view centroids are one object (`GroundOptions.cross_view_check`):
+#: one view's masked depth covers one side of an object, so one object's centroids from two views lie a fraction of
+#: its size apart, while same-class neighbours (chairs round a table, nightstands either side of a bed) stand half a
+#: metre or more apart. Chosen from that geometry, not searched; measured on the tuning seeds (docs/evaluation.md).
+CROSS_VIEW_RADIUS_M = 0.25
 
 
 class ArgmaxArgs(StrictModel):
@@ -64,13 +71,61 @@ async def argmax_image_and_seg_id(run: Run, args: ArgmaxArgs) -> ArgmaxOut:
             continue
         out = await _name_target(run, frame, found, tried)
         if out is not None:
-            return out
+            return await _cross_view_check(run, ranked, out) if state.options.cross_view_check else out
     for frame, found in deferred:
         run.fallback(f"lone_doubtful_candidate_used:{frame}")
         out = await _name_target(run, frame, found, tried)
         if out is not None:
             return out
     raise PipelineFailure("no_reference_view", "no ranked view holds an instance the VLM accepts", {"tried": tried})
+
+
+async def _cross_view_check(run: Run, ranked: list[int], out: ArgmaxOut) -> ArgmaxOut:
+    """`GroundOptions.cross_view_check`: the target named in the next two ranked views as well. Where those two
+    name one object (single-view centroids within CROSS_VIEW_RADIUS_M) and the reference view's choice lies apart
+    from both, the first of them becomes the reference view.
+
+    A VLM's mark choice errs per view: a near tie in distance, a view-dependent relation seen from the other side,
+    a target cut by the image border. Two views that agree outvote one; any other outcome keeps the reference view.
+    The two extra views are named concurrently, and their masks are lifted to 3D by the geometry service.
+    """
+    # build imports this module (mark_target, track_of), so its reconstruct is imported where it is used
+    from tab_agent.pipeline.tools.build import reconstruct
+
+    state = run.state
+    others = [f for f in ranked if f not in out.tried][:2]
+    named = [n for n in await asyncio.gather(*(_named_in(run, f) for f in others)) if n is not None]
+    if len(named) < 2 or state.reference is None:
+        return out
+    tracks = [state.reference, *(track_of(f, inst) for f, inst, _, _ in named)]
+    masks = [MaskedFrame(frame=t.frame, mask=t.mask) for t in tracks if t.mask]
+    if len(masks) < len(tracks):
+        return out
+    clouds = await asyncio.gather(*(reconstruct(run, [m], f"{run.job_dir_ref}/views/check_{m.frame:05d}.ply")
+                                    for m in masks))
+    ref, first, second = (c.stats.centroid for c in clouds)
+    if ref is None or first is None or second is None:
+        return out
+    if math.dist(first, second) > CROSS_VIEW_RADIUS_M or min(math.dist(ref, first), math.dist(ref, second)) \
+            <= CROSS_VIEW_RADIUS_M:
+        return out
+    frame, inst, view, candidates = named[0]
+    run.fallback(f"cross_view_check:{out.reference_frame}->{frame}")
+    state.reference = tracks[1]
+    state.reference_score = state.scores.get(frame)
+    state.marks_view = view
+    return ArgmaxOut(reference_frame=frame, mark_id=inst.id, candidates=candidates, marks_view=view,
+                     tried=[*out.tried, *others])
+
+
+async def _named_in(run: Run, frame: int) -> tuple[int, Instance, str, int] | None:
+    """(frame, the instance the VLM names, the marks view, candidates) in one more view; None where it names none."""
+    found = (await segments(run, [frame], run.state.threshold))[frame]
+    if not found.instances:
+        return None
+    view, mark_id = await mark_target(run, frame, found)
+    inst = next((i for i in found.instances if i.id == mark_id), None)
+    return None if inst is None else (frame, inst, view, len(found.instances))
 
 
 def _doubtful_lone_candidate(run: Run, found: FrameInstances) -> bool:
@@ -152,6 +207,7 @@ async def render_targets(run: Run, tracks: Sequence[Track]) -> list[Track]:
 
 
 __all__ = [
+    "CROSS_VIEW_RADIUS_M",
     "LONE_CANDIDATE_MIN_SCORE",
     "ArgmaxArgs",
     "ArgmaxOut",
