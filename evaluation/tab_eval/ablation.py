@@ -97,10 +97,8 @@ def headline(figures: dict[str, float | int], n: int) -> dict[str, float | int]:
             out[f"{name}_{key}"] = figures.get(f"{name}_{key}", 0.0)
     out["full_unique_acc50"] = figures.get("full_unique_acc50", 0.0)
     out["full_multiple_acc50"] = figures.get("full_multiple_acc50", 0.0)
-    for name, _, _ in ABLATION_CONFIGS:
-        for key in (f"full_minus_{name}_acc50", f"full_minus_{name}_acc50_ci95"):
-            if key in figures:
-                out[key] = figures[key]
+    out.update({k: v for k, v in figures.items()
+                if k.startswith("full_minus_") and k.endswith(("_acc50", "_acc50_ci95"))})
     return out
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import httpx
+import pytest
 
 from tab_schemas.agent import GroundAccepted, JobPublic
 
@@ -49,6 +50,14 @@ async def test_ground_malformed_json_is_422_invalid_json(client: httpx.AsyncClie
 
 async def test_ground_unknown_option_is_422(client: httpx.AsyncClient, scene_id: str) -> None:
     response = await client.post("/v1/ground", json={"scene_id": scene_id, "query": "q", "options": {"stee": 1}})
+    assert response.status_code == 422
+    assert _error(response) == "validation_error"
+
+
+@pytest.mark.parametrize("value", [None, 1.5, "maybe", [True], {"on": True}, "NaN", 10**400])
+async def test_ground_bad_cross_view_check_is_422(client: httpx.AsyncClient, scene_id: str, value: object) -> None:
+    body = {"scene_id": scene_id, "query": "q", "options": {"cross_view_check": value}}
+    response = await client.post("/v1/ground", json=body)
     assert response.status_code == 422
     assert _error(response) == "validation_error"
 

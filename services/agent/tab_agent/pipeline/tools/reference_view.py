@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from pydantic import Field
 
@@ -34,6 +35,16 @@ LONE_CANDIDATE_MIN_SCORE = 0.5
 #: its size apart, while same-class neighbours (chairs round a table, nightstands either side of a bed) stand half a
 #: metre or more apart. Chosen from that geometry, not searched; measured on the tuning seeds (docs/evaluation.md).
 CROSS_VIEW_RADIUS_M = 0.25
+
+
+@dataclass(frozen=True)
+class Named:
+    """A target the VLM named in one view: the frame, the instance, the marks view it chose on, the candidates."""
+
+    frame: int
+    instance: Instance
+    view: str
+    candidates: int
 
 
 class ArgmaxArgs(StrictModel):
@@ -97,7 +108,7 @@ async def _cross_view_check(run: Run, ranked: list[int], out: ArgmaxOut) -> Argm
     named = [n for n in await asyncio.gather(*(_named_in(run, f) for f in others)) if n is not None]
     if len(named) < 2 or state.reference is None:
         return out
-    tracks = [state.reference, *(track_of(f, inst) for f, inst, _, _ in named)]
+    tracks = [state.reference, *(track_of(n.frame, n.instance) for n in named)]
     masks = [MaskedFrame(frame=t.frame, mask=t.mask) for t in tracks if t.mask]
     if len(masks) < len(tracks):
         return out
@@ -109,23 +120,14 @@ async def _cross_view_check(run: Run, ranked: list[int], out: ArgmaxOut) -> Argm
     if math.dist(first, second) > CROSS_VIEW_RADIUS_M or min(math.dist(ref, first), math.dist(ref, second)) \
             <= CROSS_VIEW_RADIUS_M:
         return out
-    frame, inst, view, candidates = named[0]
-    run.fallback(f"cross_view_check:{out.reference_frame}->{frame}")
-    state.reference = tracks[1]
-    state.reference_score = state.scores.get(frame)
-    state.marks_view = view
-    return ArgmaxOut(reference_frame=frame, mark_id=inst.id, candidates=candidates, marks_view=view,
-                     tried=[*out.tried, *others])
+    run.fallback(f"cross_view_check:{out.reference_frame}->{named[0].frame}")
+    return _adopt(run, named[0], [*out.tried, *others])
 
 
-async def _named_in(run: Run, frame: int) -> tuple[int, Instance, str, int] | None:
-    """(frame, the instance the VLM names, the marks view, candidates) in one more view; None where it names none."""
+async def _named_in(run: Run, frame: int) -> Named | None:
+    """The target the VLM names in one more ranked view (segmented first, from the job's cache)."""
     found = (await segments(run, [frame], run.state.threshold))[frame]
-    if not found.instances:
-        return None
-    view, mark_id = await mark_target(run, frame, found)
-    inst = next((i for i in found.instances if i.id == mark_id), None)
-    return None if inst is None else (frame, inst, view, len(found.instances))
+    return await _named(run, frame, found) if found.instances else None
 
 
 def _doubtful_lone_candidate(run: Run, found: FrameInstances) -> bool:
@@ -135,17 +137,28 @@ def _doubtful_lone_candidate(run: Run, found: FrameInstances) -> bool:
 
 async def _name_target(run: Run, frame: int, found: FrameInstances, tried: list[int]) -> ArgmaxOut | None:
     """The reference view at `frame` if the VLM names a mark there (None, recorded, when it does not)."""
-    state = run.state
-    view, mark_id = await mark_target(run, frame, found)
-    if mark_id is None:
+    named = await _named(run, frame, found)
+    if named is None:
         run.fallback(f"no_id_in_view:{frame}")
         return None
-    inst = next(i for i in found.instances if i.id == mark_id)
-    state.reference = track_of(frame, inst)
-    state.reference_score = state.scores.get(frame)
-    state.marks_view = view
-    return ArgmaxOut(reference_frame=frame, mark_id=mark_id, candidates=len(found.instances), marks_view=view,
-                     tried=list(tried))
+    return _adopt(run, named, tried)
+
+
+async def _named(run: Run, frame: int, found: FrameInstances) -> Named | None:
+    """The instance the VLM names among `found`'s marks at `frame`, with its marks view; None where it names none."""
+    view, mark_id = await mark_target(run, frame, found)
+    inst = next((i for i in found.instances if i.id == mark_id), None)
+    return None if inst is None else Named(frame, inst, view, len(found.instances))
+
+
+def _adopt(run: Run, named: Named, tried: list[int]) -> ArgmaxOut:
+    """Make `named` the job's reference view and target."""
+    state = run.state
+    state.reference = track_of(named.frame, named.instance)
+    state.reference_score = state.scores.get(named.frame)
+    state.marks_view = named.view
+    return ArgmaxOut(reference_frame=named.frame, mark_id=named.instance.id, candidates=named.candidates,
+                     marks_view=named.view, tried=list(tried))
 
 
 async def mark_target(run: Run, frame: int, found: FrameInstances) -> tuple[str, int | None]:
