@@ -37,7 +37,7 @@ from tab_eval.stack import dev_stack
 from tab_eval.summary import compare, job_seconds, summarise
 from tab_eval.synthetic import SceneSpec, clear_model_caches, ensure_scene, load_scene_set, register
 from tab_schemas.agent import GroundOptions
-from tab_sim.latency import bench_env
+from tab_sim.latency import PREFILL_TOKENS_PER_S, bench_env
 
 #: The latency models of both simulators (constants and their sources: tab_sim.latency).
 LATENCY_ENV: dict[str, str] = bench_env()
@@ -54,6 +54,8 @@ BENCH_SCENES = (SceneSpec("synth_bench00", 4242, 300, noisy=False), SceneSpec("s
 HEADLINE = ("ours_p50_s", "reference_p50_s", "speedup_p50", "ours_acc50", "reference_acc50", "acc50_ci95",
             "timing_basis", "concurrency", "ratio_vlm_calls", "ratio_prompt_tokens", "ratio_vision_frames",
             "repeat_query_speedup")  # fmt: skip
+#: The stages a repeated pair's breakdown shows (the job's `timings`); the rest of the job is summed as "other".
+REPEAT_STAGES = ("parse", "coarse_filter", "fine_filter", "score", "reference_view", "ste", "mge", "reconstruct")
 
 
 @dataclass
@@ -130,8 +132,30 @@ def run_row(ctx: BenchContext, name: str, options: GroundOptions, queries: list[
     return records
 
 
+def _prefilled(record: ResultRecord) -> int:
+    vlm = (record.accounting or {}).get("vlm") or {}
+    return int(vlm.get("prompt_tokens", 0)) - int(vlm.get("cached_prompt_tokens", 0))
+
+
+def repeat_breakdown(cold: ResultRecord, warm: ResultRecord) -> dict[str, Any]:
+    """Where a repeated pair's time goes: seconds per stage of cold B and warm B, and the VLM prompt tokens each
+    prefilled. `warm_prefill_floor_s` is warm B's prefilled tokens at the whole prefill rate of the latency model
+    (`tab_sim.latency.PREFILL_TOKENS_PER_S`): no schedule of those prompts finishes sooner, which bounds what the
+    caches can give the pair (cold B over that floor) until the prompts themselves change."""
+    stages: dict[str, dict[str, float]] = {}
+    for name, record in (("cold", cold), ("warm", warm)):
+        timings = record.timings or {}
+        shown = {stage: float(timings.get(stage, 0.0)) for stage in REPEAT_STAGES}
+        shown["other"] = max(0.0, job_seconds(record) - sum(shown.values()))
+        for stage, seconds in shown.items():
+            stages.setdefault(stage, {})[name] = round(seconds, 3)
+    return {"stages": stages, "cold_prefilled_tokens": _prefilled(cold), "warm_prefilled_tokens": _prefilled(warm),
+            "warm_prefill_floor_s": round(_prefilled(warm) / PREFILL_TOKENS_PER_S, 3)}
+
+
 def run_repeats(ctx: BenchContext, queries: list[EvalQuery]) -> dict[str, Any]:
-    """For each pair (A, B): B from a cold cache, then A cold and B right after it; speed-up = cold B / warm B."""
+    """For each pair (A, B): B from a cold cache, then A cold and B right after it; speed-up = cold B / warm B,
+    with `repeat_breakdown` beside it."""
     pairs = repeat_pairs(queries)
     cold_file, warm_file = ctx.out_dir / "repeat_cold.jsonl", ctx.out_dir / "repeat_warm.jsonl"
     first_file = ctx.out_dir / "repeat_first.jsonl"
@@ -146,7 +170,7 @@ def run_repeats(ctx: BenchContext, queries: list[EvalQuery]) -> dict[str, Any]:
         speedups.append(speedup)
         detail.append({"scene": b.scene_id, "first": a.query_id, "second": b.query_id,
                        "cold_s": round(job_seconds(cold), 3), "warm_s": round(job_seconds(warm), 3),
-                       "speedup": round(speedup, 3)})
+                       "speedup": round(speedup, 3), **repeat_breakdown(cold, warm)})
     return {"repeat_query_speedup": round(median(speedups), 3) if speedups else None, "repeat_pairs": detail}
 
 
@@ -206,8 +230,10 @@ __all__ = [
     "CONTROLLER_ROW",
     "HEADLINE",
     "LATENCY_ENV",
+    "REPEAT_STAGES",
     "ROWS",
     "pick_queries",
+    "repeat_breakdown",
     "repeat_pairs",
     "run_bench",
     "write_report",

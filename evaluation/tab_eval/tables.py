@@ -64,6 +64,37 @@ def bench_markdown(r: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+_STAGE_NAMES = {"parse": "query parsing", "coarse_filter": "coarse filter", "fine_filter": "fine filter",
+                "score": "scoring", "reference_view": "reference view (Set-of-Marks)", "ste": "STE", "mge": "MGE",
+                "reconstruct": "reconstruction", "other": "other (target box, final build, render, gaps)"}
+
+
+def repeat_markdown(r: dict[str, Any]) -> str:
+    """The repeated pairs of `bench.json`, stage by stage: cold B against warm B (after A), the VLM tokens each
+    prefilled, and the ceiling that warm B's prefill puts on the pair's speed-up (`tab_eval.bench.repeat_breakdown`)."""
+    pairs = [p for p in r.get("repeat_pairs") or [] if "stages" in p]
+    if not pairs:
+        return "This bench report has no per-stage breakdown of its repeated pairs.\n"
+    head = "| seconds per stage | " + " | ".join(f"{p['scene']}: cold | warm" for p in pairs) + " |"
+    lines = [head, "|---|" + "---|---|" * len(pairs)]
+    for stage, label in _STAGE_NAMES.items():
+        cells = [f"{_f(p['stages'][stage]['cold'], 2)} | {_f(p['stages'][stage]['warm'], 2)}" for p in pairs]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    rows = [
+        ("**job (started → finished)**", lambda p: f"**{_f(p['cold_s'], 2)}** | **{_f(p['warm_s'], 2)}**"),
+        ("VLM prompt tokens prefilled", lambda p: f"{p['cold_prefilled_tokens']:,} | {p['warm_prefilled_tokens']:,}"),
+        ("speed-up (cold / warm) · ceiling (cold / warm's prefill floor)",
+         lambda p: f"{_f(p['speedup'], 2)}× | {_f(p['cold_s'] / p['warm_prefill_floor_s'], 2)}×"
+         if p["warm_prefill_floor_s"] > 0 else f"{_f(p['speedup'], 2)}× | –"),
+    ]
+    lines += [f"| {label} | " + " | ".join(cell(p) for p in pairs) + " |" for label, cell in rows]
+    firsts = "; ".join(f"{p['scene']}: `{p['second']}` after `{p['first']}`" for p in pairs)
+    lines += ["", f"Pairs (B after A): {firsts}. The prefill floor is warm B's prefilled tokens at the whole prefill "
+              "rate of the latency model: no schedule of the same prompts is faster."
+              + (f" Measured {r['date']} on {r['machine']}." if "date" in r else "")]
+    return "\n".join(lines) + "\n"
+
+
 def ablation_markdown(r: dict[str, Any]) -> str:
     """The ablation table of `tab_eval.summary.ablation_table` (the paper's Table 4 shape, with intervals), what
     it ran on, and the verdict on the paper's claim (both expansions together best), from `ablation.json` as
@@ -109,6 +140,7 @@ def ablation_verdict(figures: dict[str, Any]) -> str:
 #: Marker name -> (report file under var/reports, renderer).
 TABLES: dict[str, tuple[str, Callable[[dict[str, Any]], str]]] = {
     "bench": ("bench.json", bench_markdown),
+    "repeat": ("bench.json", repeat_markdown),
     "ablation": ("ablation.json", ablation_markdown),
 }
 

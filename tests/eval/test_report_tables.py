@@ -8,11 +8,26 @@ from pathlib import Path
 
 import pytest
 
-from tab_eval.tables import TABLES, ablation_markdown, ablation_verdict, bench_markdown, current, render, splice
+from tab_eval.tables import (
+    TABLES,
+    ablation_markdown,
+    ablation_verdict,
+    bench_markdown,
+    current,
+    render,
+    repeat_markdown,
+    splice,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 REPORTS = ROOT / "var" / "reports"
 DOCUMENTS = (ROOT / "README.md", ROOT / "docs" / "evaluation.md")
+#: The documents that must carry each table (the repeated pairs' breakdown is detail for docs/evaluation.md).
+REQUIRED = {"bench": DOCUMENTS, "ablation": DOCUMENTS, "repeat": (ROOT / "docs" / "evaluation.md",)}
+
+
+def test_every_table_has_a_home() -> None:
+    assert set(REQUIRED) == set(TABLES)
 
 
 @pytest.mark.parametrize("name", sorted(TABLES))
@@ -21,7 +36,9 @@ def test_committed_tables_match_the_committed_reports(doc: Path, name: str) -> N
     report = REPORTS / TABLES[name][0]
     assert report.is_file(), f"{report} is not committed"
     block = current(doc.read_text(), name)
-    assert block is not None, f"{doc.name} has no {name} table markers"
+    if block is None:
+        assert doc not in REQUIRED[name], f"{doc.name} has no {name} table markers"
+        return
     assert block == render(REPORTS, name), f"{doc.name}'s {name} table is stale: run `make tables`"
 
 
@@ -34,6 +51,21 @@ def test_a_changed_report_changes_the_table() -> None:
     worse = copy.deepcopy(ablation)
     worse["figures"]["full_acc50"] = ablation["figures"]["full_acc50"] + 0.5
     assert ablation_markdown(worse) != ablation_markdown(ablation)
+
+
+def test_the_repeat_breakdown_shows_each_pair_by_stage_and_its_prefill_ceiling() -> None:
+    stages = {s: {"cold": 1.0, "warm": 0.5} for s in ("parse", "coarse_filter", "fine_filter", "score",
+                                                       "reference_view", "ste", "mge", "reconstruct", "other")}
+    pair = {"scene": "s0", "first": "q:a", "second": "q:b", "cold_s": 9.0, "warm_s": 4.5, "speedup": 2.0,
+            "stages": stages, "cold_prefilled_tokens": 30000, "warm_prefilled_tokens": 12000,
+            "warm_prefill_floor_s": 2.0}
+    text = repeat_markdown({"repeat_pairs": [pair, {**pair, "scene": "s1", "warm_prefill_floor_s": 0.0}]})
+    assert "| seconds per stage | s0: cold | warm | s1: cold | warm |" in text
+    assert "| STE | 1.00 | 0.50 | 1.00 | 0.50 |" in text
+    assert "| VLM prompt tokens prefilled | 30,000 | 12,000 |" in text
+    assert "| 2.00× | 4.50× | 2.00× | – |" in text  # ceiling 9.0 / 2.0; none without a floor
+    assert "`q:b` after `q:a`" in text
+    assert "no per-stage breakdown" in repeat_markdown({"repeat_pairs": [{"scene": "s0", "speedup": 1.5}]})
 
 
 def test_splice_replaces_only_the_marked_block() -> None:
