@@ -68,7 +68,8 @@ async def test_live_view_and_result_agree_and_an_http_retry_is_not_a_model_call(
     assert final.vlm == result.vlm and final.vision == result.vision
     # live while running: some snapshot already counts calls, and every snapshot is a prefix of the final count
     assert any(sum(a.by_kind.values()) for a in live)
-    assert all(a.by_kind.get(k, 0) <= n for a in live for k, n in final.by_kind.items())
+    over = [(k, a.by_kind[k], n) for a in live for k, n in final.by_kind.items() if a.by_kind.get(k, 0) > n]
+    assert not over, f"attempt {job.attempts} finished; live counts over its final ones (kind, live, final): {over[:5]}"
     # the parse request failed once at the HTTP layer and was retried: one request, one model call, one retry
     assert router.failed == 1 and router.reached[FLAKY_PATH] == 1
     assert final.http_retries == 1 and final.parse_retries == 0
