@@ -34,7 +34,7 @@ from tab_eval.datasets import EvalQuery, GTIndex
 from tab_eval.records import ResultRecord
 from tab_eval.runner import EvalConfig, run_eval
 from tab_eval.stack import dev_stack
-from tab_eval.summary import compare, job_seconds, summarise
+from tab_eval.summary import compare, job_seconds, prefilled_tokens, summarise
 from tab_eval.synthetic import SceneSpec, clear_model_caches, ensure_scene, load_scene_set, register
 from tab_schemas.agent import GroundOptions
 from tab_sim.latency import PREFILL_TOKENS_PER_S, bench_env
@@ -132,11 +132,6 @@ def run_row(ctx: BenchContext, name: str, options: GroundOptions, queries: list[
     return records
 
 
-def _prefilled(record: ResultRecord) -> int:
-    vlm = (record.accounting or {}).get("vlm") or {}
-    return int(vlm.get("prompt_tokens", 0)) - int(vlm.get("cached_prompt_tokens", 0))
-
-
 def repeat_breakdown(cold: ResultRecord, warm: ResultRecord) -> dict[str, Any]:
     """Where a repeated pair's time goes: seconds per stage of cold B and warm B, and the VLM prompt tokens each
     prefilled. `warm_prefill_floor_s` is warm B's prefilled tokens at the whole prefill rate of the latency model
@@ -149,8 +144,9 @@ def repeat_breakdown(cold: ResultRecord, warm: ResultRecord) -> dict[str, Any]:
         shown["other"] = max(0.0, job_seconds(record) - sum(shown.values()))
         for stage, seconds in shown.items():
             stages.setdefault(stage, {})[name] = round(seconds, 3)
-    return {"stages": stages, "cold_prefilled_tokens": _prefilled(cold), "warm_prefilled_tokens": _prefilled(warm),
-            "warm_prefill_floor_s": round(_prefilled(warm) / PREFILL_TOKENS_PER_S, 3)}
+    cold_tokens, warm_tokens = prefilled_tokens(cold.accounting), prefilled_tokens(warm.accounting)
+    return {"stages": stages, "cold_prefilled_tokens": cold_tokens, "warm_prefilled_tokens": warm_tokens,
+            "warm_prefill_floor_s": round(warm_tokens / PREFILL_TOKENS_PER_S, 3)}
 
 
 def run_repeats(ctx: BenchContext, queries: list[EvalQuery]) -> dict[str, Any]:

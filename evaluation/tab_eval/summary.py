@@ -59,6 +59,12 @@ def _acc(row: dict, kind: str, key: str) -> float:
     return float((row.get(kind) or {}).get(key, 0) or 0)
 
 
+def prefilled_tokens(accounting: dict[str, Any] | None) -> int:
+    """The VLM prompt tokens a job's server computed: its prompt tokens less those taken from the prefix cache."""
+    row = accounting or {}
+    return int(_acc(row, "vlm", "prompt_tokens") - _acc(row, "vlm", "cached_prompt_tokens"))
+
+
 def job_seconds(record: ResultRecord) -> float:
     """The job's started-to-finished seconds (the client's wall time where the server gave none)."""
     return record.job_s if record.job_s is not None else (record.wall_s or 0.0)
@@ -90,8 +96,7 @@ def summarise(records: list[ResultRecord]) -> RunSummary:
         vlm_calls=mean([_acc(a, "vlm", "model_calls") for a in acc]),
         vlm_images=mean([_acc(a, "vlm", "images") for a in acc]),
         vlm_prompt_tokens=mean([_acc(a, "vlm", "prompt_tokens") for a in acc]),
-        vlm_prefilled_tokens=mean([_acc(a, "vlm", "prompt_tokens") - _acc(a, "vlm", "cached_prompt_tokens")
-                                   for a in acc]),
+        vlm_prefilled_tokens=mean([float(prefilled_tokens(a)) for a in acc]),
         vlm_completion_tokens=mean([_acc(a, "vlm", "completion_tokens") for a in acc]),
         vision_requests=mean([float(sum(v for k, v in (a.get("requests_by_kind") or {}).items()
                                         if k.startswith("vision.") and k != "vision.marks")) for a in acc]),
@@ -224,5 +229,6 @@ __all__ = [
     "compare",
     "job_seconds",
     "paired_difference",
+    "prefilled_tokens",
     "summarise",
 ]

@@ -77,9 +77,10 @@ def repeat_markdown(r: dict[str, Any]) -> str:
         return "This bench report has no per-stage breakdown of its repeated pairs.\n"
     head = "| seconds per stage | " + " | ".join(f"{p['scene']}: cold | warm" for p in pairs) + " |"
     lines = [head, "|---|" + "---|---|" * len(pairs)]
-    for stage, label in _STAGE_NAMES.items():
+    stages = pairs[0]["stages"]  # bench.json sorts its keys: the pipeline's order where a stage is named here
+    for stage in [*(s for s in _STAGE_NAMES if s in stages), *(s for s in stages if s not in _STAGE_NAMES)]:
         cells = [f"{_f(p['stages'][stage]['cold'], 2)} | {_f(p['stages'][stage]['warm'], 2)}" for p in pairs]
-        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+        lines.append(f"| {_STAGE_NAMES.get(stage, stage)} | " + " | ".join(cells) + " |")
     rows = [
         ("**job (started → finished)**", lambda p: f"**{_f(p['cold_s'], 2)}** | **{_f(p['warm_s'], 2)}**"),
         ("VLM prompt tokens prefilled", lambda p: f"{p['cold_prefilled_tokens']:,} | {p['warm_prefilled_tokens']:,}"),
